@@ -1,0 +1,155 @@
+"""``dimopt``: the command line of the numerical core (no ROS graph needed) and the
+bring-up of the ROS graph (``dimopt run``).
+
+Every sub-command prints a human summary, or with ``--json`` one JSON document. Bad
+arguments give one line on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .core.arm import ELBOWS
+from .core.case import Case
+from .core.errors import DimoptError
+from .core.evaluate import BACKENDS, Material, evaluate
+from .core.objective import OBJECTIVES, objective
+from .core.search import METHODS, SearchSettings
+from .core.trajectory import PROFILES, PathSpec, make_path
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (see main)
+        raise UsageError(message)
+
+
+def add_path_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--start', nargs=3, type=float, required=True, metavar=('X', 'Y', 'Z'),
+                   help='start point of the end point [m], base frame')
+    p.add_argument('--goal', nargs=3, type=float, required=True, metavar=('X', 'Y', 'Z'),
+                   help='goal point [m]')
+    timing = p.add_mutually_exclusive_group(required=True)
+    timing.add_argument('--duration', type=float, help='task time T [s]')
+    timing.add_argument('--peak-speed', type=float, help='peak speed along the line [m/s]')
+    p.add_argument('--acceleration', type=float,
+                   help='acceleration limit [m/s^2] (trapezoidal profile)')
+    p.add_argument('--profile', choices=PROFILES, default='triangular')
+    p.add_argument('--samples', type=int, default=101, help='number of instants N')
+    p.add_argument('--gravity', type=float, default=0.0,
+                   help='gravity along -z0 [m/s^2]; 0 = off')
+    p.add_argument('--elbow', choices=ELBOWS, default='up')
+    p.add_argument('--density', type=float, default=1.0, help='mass per length [kg/m]')
+    p.add_argument('--radius', type=float, default=0.1, help='link radius [m]')
+    p.add_argument('--json', action='store_true', help='print JSON')
+
+
+def add_search_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--a1', type=float, default=1.0, help='length of link 1 [m] (fixed)')
+    p.add_argument('--optimize-a1', action='store_true', help='optimise a1 too (slsqp/dfp)')
+    p.add_argument('--margin', type=float, default=0.0,
+                   help='fraction of reach kept clear of the stretched/folded singularities')
+    p.add_argument('--method', choices=METHODS, default='global')
+    p.add_argument('--objective', choices=OBJECTIVES, default='effort')
+    p.add_argument('--seed', type=int, default=0)
+
+
+def path_spec(a) -> PathSpec:
+    return PathSpec(tuple(a.start), tuple(a.goal), duration=a.duration,
+                    peak_speed=a.peak_speed, acceleration=a.acceleration,
+                    samples=a.samples, profile=a.profile)
+
+
+def material(a) -> Material:
+    return Material(mass_per_length=a.density, radius=a.radius, gravity=a.gravity,
+                    elbow=a.elbow)
+
+
+def case_from_args(a) -> Case:
+    return Case(path_spec(a), material(a),
+                SearchSettings(method=a.method, objective=a.objective, margin=a.margin,
+                               a1=a.a1, optimize_a1=a.optimize_a1, seed=a.seed))
+
+
+def result_json(result) -> dict:
+    return result.to_json()
+
+
+def cmd_torques(a) -> int:
+    path = make_path(path_spec(a))
+    ev = evaluate(path, a.links, material(a), backend=a.backend, margin=a.margin,
+                  strict=True)
+    U, _ = objective('effort', ev.times, ev.tau, ev.qd)
+    out = {'t': ev.times.tolist(), 'q': ev.q[0].tolist(), 'qd': ev.qd[0].tolist(),
+           'qdd': ev.qdd[0].tolist(), 'tau': ev.tau[0].tolist(), 'objective': float(U[0]),
+           'links': list(map(float, a.links)), 'backend': a.backend}
+    if a.json:
+        print(json.dumps(out))
+    else:
+        peak = np.max(np.abs(ev.tau[0]), axis=0)
+        print(f'links a1 a2 a3 = {a.links} m, {path.samples} samples over '
+              f'{path.duration:.6g} s ({a.backend})')
+        print(f'U = {out["objective"]:.8g} N^2 m^2 s; peak |tau| = '
+              f'{peak[0]:.6g}, {peak[1]:.6g}, {peak[2]:.6g} N m')
+    return 0
+
+
+def print_result(out: dict) -> None:
+    a1, a2, a3 = out['links']
+    print(f'optimum a1 a2 a3 = {a1:.6f} {a2:.6f} {a3:.6f} m  (a3/a2 = {out["ratio"]:.4f})')
+    print(f'{out["objective_name"]} = {out["objective"]:.8g} after {out["evaluations"]} '
+          f'evaluations ({out["method"]}; converged: {out["converged"]}: {out["message"]})')
+    print(f'far distance {out["far_distance"]:.6g} m, near {out["near_distance"]:.6g} m, '
+          f'(a2+a3)/far = {(a2 + a3) / out["far_distance"]:.4f}')
+
+
+def cmd_optimize(a) -> int:
+    out = result_json(case_from_args(a).solve())
+    if a.json:
+        print(json.dumps(out))
+    else:
+        print_result(out)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog='dimopt', description='Link-length optimisation of a 3R arm '
+                '(Cho & Moon 1988) - numerical core and ROS 2 bring-up.')
+    sub = p.add_subparsers(dest='command', required=True, parser_class=_Parser)
+    t = sub.add_parser('torques', help='joint motion and torques of one design along a path')
+    t.add_argument('--links', nargs=3, type=float, required=True, metavar=('A1', 'A2', 'A3'))
+    add_path_args(t)
+    t.add_argument('--backend', choices=BACKENDS, default='numpy')
+    t.add_argument('--margin', type=float, default=0.0)
+    t.set_defaults(func=cmd_torques)
+    o = sub.add_parser('optimize', help='optimal link lengths for a path (in-process)')
+    add_path_args(o)
+    add_search_args(o)
+    o.set_defaults(func=cmd_optimize)
+    from .bringup import add_run_parser
+    add_run_parser(sub)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return args.func(args)
+    except UsageError as e:
+        print(f'dimopt: error: {e}', file=sys.stderr)
+        return 2
+    except DimoptError as e:
+        print(f'dimopt: error: {e}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,274 @@
+"""Every conversion between dimopt_msgs / common messages and the core's arrays.
+
+``*_to_msg`` build messages; ``*_from_msg`` validate and raise
+:class:`~dimopt_ros.core.errors.InvalidParameterError` naming the bad field.
+"""
+from __future__ import annotations
+
+from typing import Iterable, Optional
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from dimopt_msgs.msg import (CartesianPath, DesignCandidate, EvaluatedDesign,
+                             OptimizationResult,
+                             OptimizationStatus, TorqueProfile)
+from geometry_msgs.msg import Point, PoseStamped
+from nav_msgs.msg import Path as NavPath
+from sensor_msgs.msg import JointState
+
+from .core.errors import InvalidParameterError
+from .core.evaluate import Evaluation, Material
+from .core.search import SearchResult
+from .core.trajectory import MAX_SAMPLES, PathSpec, Path, path_from_arrays
+from .core.validate import finite
+
+JOINT_NAMES = ('joint1', 'joint2', 'joint3')
+
+
+# -- time ---------------------------------------------------------------------------------
+def time_to_msg(seconds: float) -> Time:
+    sec = int(np.floor(seconds))
+    return Time(sec=sec, nanosec=min(int(round((seconds - sec) * 1e9)), 999_999_999))
+
+
+def time_from_msg(t: Time) -> float:
+    return t.sec + t.nanosec * 1e-9
+
+
+# -- paths ------------------------------------------------------------------------------
+def path_to_msg(path: Path, path_id: str, frame_id: str = 'base_link',
+                stamp: float = 0.0) -> CartesianPath:
+    msg = CartesianPath(path_id=path_id)
+    msg.header.frame_id = frame_id
+    msg.header.stamp = time_to_msg(stamp)
+    if path.spec is not None:
+        T, v, A = path.spec.timing()
+        msg.profile = path.spec.profile
+        msg.start = Point(x=path.spec.start[0], y=path.spec.start[1], z=path.spec.start[2])
+        msg.goal = Point(x=path.spec.goal[0], y=path.spec.goal[1], z=path.spec.goal[2])
+        msg.duration, msg.peak_speed, msg.acceleration = T, v, A
+    msg.times = path.times
+    msg.positions = path.positions.ravel()
+    msg.velocities = path.velocities.ravel()
+    msg.accelerations = path.accelerations.ravel()
+    return msg
+
+
+def path_from_msg(msg: CartesianPath) -> Path:
+    """The path of a message; its spec is rebuilt from start/goal/profile when they are
+    consistent with the samples (a straight line), else None."""
+    n = len(msg.times)
+    if n > MAX_SAMPLES:
+        raise InvalidParameterError('times', n, f'more than {MAX_SAMPLES} samples')
+    path = path_from_arrays(msg.times, msg.positions, msg.velocities, msg.accelerations)
+    spec = None
+    start = (msg.start.x, msg.start.y, msg.start.z)
+    goal = (msg.goal.x, msg.goal.y, msg.goal.z)
+    if msg.profile and np.allclose(path.positions[0], start) and \
+            np.allclose(path.positions[-1], goal):
+        kw = {'duration': msg.duration} if msg.profile == 'triangular' else \
+            {'duration': msg.duration, 'acceleration': msg.acceleration}
+        spec = PathSpec(start, goal, samples=n, profile=msg.profile, **kw)
+    return Path(spec, path.times, path.positions, path.velocities, path.accelerations)
+
+
+def path_to_nav(path: Path, frame_id: str = 'base_link', stamp: float = 0.0) -> NavPath:
+    """A nav_msgs/Path for RViz/Foxglove; pose stamps are ``stamp`` + the sample time."""
+    msg = NavPath()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = time_to_msg(stamp)
+    for t, p in zip(path.times, path.positions):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.header.stamp = time_to_msg(stamp + float(t))
+        pose.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+        pose.pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+def path_from_nav(msg: NavPath) -> Path:
+    """A path from another planner's stamped poses: times from the stamps, velocities and
+    accelerations by second-order central differences (np.gradient)."""
+    n = len(msg.poses)
+    if n < 3:
+        raise InvalidParameterError('poses', n, 'need at least 3 stamped poses')
+    if n > MAX_SAMPLES:
+        raise InvalidParameterError('poses', n, f'more than {MAX_SAMPLES} poses')
+    t = np.array([time_from_msg(p.header.stamp) for p in msg.poses])
+    pos = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                    for p in msg.poses])
+    if np.any(np.diff(t) <= 0.0):
+        raise InvalidParameterError('poses.header.stamp', 'non-increasing',
+                                    'pose stamps must increase strictly')
+    vel = np.gradient(pos, t, axis=0, edge_order=2)
+    acc = np.gradient(vel, t, axis=0, edge_order=2)
+    return path_from_arrays(t - t[0], pos, vel, acc)
+
+
+# -- candidates -------------------------------------------------------------------------
+def candidate_to_msg(run_id: str, candidate_id: int, links, material: Material,
+                     path_id: str = '', evaluator: str = '',
+                     want_gradient: bool = False) -> DesignCandidate:
+    return DesignCandidate(run_id=run_id, candidate_id=int(candidate_id), path_id=path_id,
+                           evaluator=evaluator,
+                           link_lengths=np.asarray(links, dtype=float),
+                           mass_per_length=material.mass_per_length,
+                           radius=material.radius, gravity=material.gravity,
+                           elbow=material.elbow, want_gradient=want_gradient)
+
+
+def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
+    """``(links (3,), material)``; raises naming the bad field."""
+    links = np.asarray(msg.link_lengths, dtype=float)
+    for j, a in enumerate(links):
+        if not np.isfinite(a) or a <= 0.0:
+            raise InvalidParameterError(f'link_lengths[{j}]', float(a),
+                                        'must be finite and > 0')
+    for name in ('mass_per_length', 'radius', 'gravity'):
+        finite(name, getattr(msg, name))
+    return links, Material(mass_per_length=msg.mass_per_length, radius=msg.radius,
+                           gravity=msg.gravity, elbow=msg.elbow)
+
+
+# -- torque profiles --------------------------------------------------------------------
+def profile_to_msg(ev: Evaluation, i: int, candidate: DesignCandidate, path_id: str,
+                   evaluator: str, objective_value: float) -> TorqueProfile:
+    msg = TorqueProfile(run_id=candidate.run_id, candidate_id=candidate.candidate_id,
+                        path_id=path_id, evaluator=evaluator,
+                        link_lengths=ev.links[i], feasible=bool(ev.feasible[i]),
+                        reason=ev.reasons[i])
+    msg.times = ev.times
+    if ev.feasible[i]:
+        msg.positions = ev.q[i].ravel()
+        msg.velocities = ev.qd[i].ravel()
+        msg.accelerations = ev.qdd[i].ravel()
+        msg.torques = ev.tau[i].ravel()
+        msg.objective = float(objective_value)
+        if ev.dtau is not None:
+            msg.torque_jacobian = ev.dtau[i].ravel()
+            msg.velocity_jacobian = ev.dqd[i].ravel()
+    return msg
+
+
+def infeasible_profile(candidate: DesignCandidate, path_id: str, evaluator: str,
+                       reason: str) -> TorqueProfile:
+    return TorqueProfile(run_id=candidate.run_id, candidate_id=candidate.candidate_id,
+                         path_id=path_id, evaluator=evaluator, feasible=False,
+                         link_lengths=candidate.link_lengths, reason=reason)
+
+
+def _array(msg, name: str, n: int, per: int) -> np.ndarray:
+    a = np.asarray(getattr(msg, name), dtype=float)
+    if a.size != n * per:
+        raise InvalidParameterError(name, a.size, f'must hold {per} values per sample '
+                                    f'({n * per})')
+    if not np.all(np.isfinite(a)):
+        raise InvalidParameterError(name, 'non-finite', 'must be finite')
+    return a.reshape((n, 3) if per == 3 else (n, 3, 3))
+
+
+def evaluation_from_profiles(links, profiles: Iterable[TorqueProfile],
+                             gradient: bool) -> Evaluation:
+    """Stack D profiles (answers for designs ``links`` D x 3, in order) into an
+    :class:`Evaluation`, validating every array."""
+    profiles = list(profiles)
+    links = np.asarray(links, dtype=float)
+    times = None
+    for p in profiles:
+        if p.feasible:
+            times = np.asarray(p.times, dtype=float)
+            break
+    n = 0 if times is None else times.shape[0]
+    D = len(profiles)
+    q = np.zeros((D, n, 3))
+    qd, qdd, tau = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
+    dqd = np.zeros((D, n, 3, 3)) if gradient else None
+    dtau = np.zeros((D, n, 3, 3)) if gradient else None
+    feasible = np.zeros(D, dtype=bool)
+    reasons = []
+    for i, p in enumerate(profiles):
+        reasons.append(p.reason)
+        if not p.feasible:
+            continue
+        if len(p.times) != n or not np.array_equal(np.asarray(p.times), times):
+            raise InvalidParameterError('times', len(p.times),
+                                        'profiles of one batch must share their times')
+        q[i] = _array(p, 'positions', n, 3)
+        qd[i] = _array(p, 'velocities', n, 3)
+        qdd[i] = _array(p, 'accelerations', n, 3)
+        tau[i] = _array(p, 'torques', n, 3)
+        if gradient:
+            dtau[i] = _array(p, 'torque_jacobian', n, 9)
+            dqd[i] = _array(p, 'velocity_jacobian', n, 9)
+        feasible[i] = True
+    if times is None:
+        times = np.zeros(0)
+    return Evaluation(links, times, q, qd, qdd, tau, dqd, dtau, feasible, tuple(reasons))
+
+
+def joint_states(profile: TorqueProfile, stamp: float) -> list[JointState]:
+    """One JointState per sample (position, velocity, effort = torque), stamped
+    ``stamp`` + the sample time."""
+    n = len(profile.times)
+    pos = np.asarray(profile.positions).reshape(n, 3)
+    vel = np.asarray(profile.velocities).reshape(n, 3)
+    eff = np.asarray(profile.torques).reshape(n, 3)
+    out = []
+    for k in range(n):
+        js = JointState(name=list(JOINT_NAMES), position=pos[k].tolist(),
+                        velocity=vel[k].tolist(), effort=eff[k].tolist())
+        js.header.stamp = time_to_msg(stamp + float(profile.times[k]))
+        js.header.frame_id = f'{profile.run_id}/{profile.candidate_id}'
+        out.append(js)
+    return out
+
+
+# -- status and result ------------------------------------------------------------------
+def status_to_msg(run_id: str, state: str, iteration: int, evaluations: int,
+                  best_links: Optional[np.ndarray], best_objective: float,
+                  message: str = '') -> OptimizationStatus:
+    return OptimizationStatus(run_id=run_id, state=state, iteration=iteration,
+                              evaluations=evaluations,
+                              best_links=np.zeros(3) if best_links is None else
+                              np.asarray(best_links, dtype=float),
+                              best_objective=float(best_objective), message=message)
+
+
+def result_to_msg(run_id: str, result: Optional[SearchResult], message: str,
+                  counts: dict, settings_json: str, started: float, finished: float,
+                  recording: str = '', history=()) -> OptimizationResult:
+    msg = OptimizationResult(run_id=run_id, message=message, settings_json=settings_json,
+                             history=[EvaluatedDesign(links=r.links, feasible=r.feasible,
+                                                      objective=r.objective or 0.0,
+                                                      stage=r.stage) for r in history],
+                             evaluators=list(counts), recording=recording,
+                             evaluator_counts=[int(c) for c in counts.values()],
+                             started=time_to_msg(started), finished=time_to_msg(finished))
+    if result is not None:
+        msg.success = True
+        msg.method, msg.objective_name = result.method, result.objective_name
+        msg.links = np.asarray(result.links)
+        msg.ratio, msg.objective = result.ratio, result.objective
+        msg.evaluations, msg.converged = result.evaluations, result.converged
+        msg.gradient_norm = result.gradient_norm
+        msg.far_distance, msg.near_distance = result.far_distance, result.near_distance
+        msg.margin, msg.seed = result.margin, int(result.seed)
+    return msg
+
+
+def result_from_msg(msg: OptimizationResult) -> dict:
+    """The JSON fields of ``dimopt optimize`` (plus the graph's) from a result message."""
+    return {'run_id': msg.run_id, 'success': msg.success, 'message': msg.message,
+            'links': [float(v) for v in msg.links], 'ratio': msg.ratio,
+            'objective': msg.objective, 'objective_name': msg.objective_name,
+            'evaluations': msg.evaluations, 'converged': msg.converged,
+            'gradient_norm': msg.gradient_norm, 'method': msg.method,
+            'far_distance': msg.far_distance, 'near_distance': msg.near_distance,
+            'margin': msg.margin, 'seed': msg.seed,
+            'evaluations_per_node': dict(zip(msg.evaluators,
+                                             (int(c) for c in msg.evaluator_counts))),
+            'recording': msg.recording,
+            'history': [{'links': [float(v) for v in h.links],
+                         'objective': h.objective if h.feasible else None,
+                         'feasible': h.feasible, 'stage': h.stage} for h in msg.history]}

@@ -1,0 +1,137 @@
+"""One call from designs to joint motion and torques: inverse kinematics + dynamics.
+
+:func:`evaluate` takes D designs at once (a batch) and N path samples; with
+``gradient=True`` it also returns the exact derivatives of the joint rates and torques
+with respect to the link lengths (forward-mode dual numbers through IK and dynamics).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import ad
+from .arm import ELBOWS, Arm
+from .dynamics import newton_euler
+from .errors import InvalidParameterError
+from .kinematics import inverse_kinematics, path_geometry, raise_unreachable, \
+    reach_violations
+from .trajectory import Path
+from .validate import choice, non_negative, positive
+
+BACKENDS = ('numpy', 'pinocchio')
+
+
+@dataclass(frozen=True)
+class Material:
+    """Everything about a design but its link lengths: the link material, gravity and
+    the inverse-kinematics branch."""
+
+    mass_per_length: float = 1.0      # [kg/m]
+    radius: float = 0.1               # [m]
+    gravity: float = 0.0              # [m/s^2] along -z0
+    elbow: str = 'up'
+
+    def __post_init__(self) -> None:
+        positive('mass_per_length', self.mass_per_length)
+        positive('radius', self.radius)
+        non_negative('gravity', self.gravity)
+        choice('elbow', self.elbow, ELBOWS)
+
+    def arm(self, links) -> Arm:
+        return Arm.from_links(list(map(float, links)), mass_per_length=self.mass_per_length,
+                              radius=self.radius, gravity=self.gravity)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Joint motion and torques of D designs along one N-sample path.
+
+    ``q``/``qd``/``qdd`` [rad, rad/s, rad/s^2] and ``tau`` [N m] are (D, N, 3);
+    ``dqd`` and ``dtau`` are (D, N, 3, 3) with [..., i, j] = d(.)_i / d a_j, or None.
+    Rows of infeasible designs are zero; ``reasons[i]`` says why design i is infeasible.
+    """
+
+    links: NDArray[np.float64]
+    times: NDArray[np.float64]
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    qdd: NDArray[np.float64]
+    tau: NDArray[np.float64]
+    dqd: Optional[NDArray[np.float64]]
+    dtau: Optional[NDArray[np.float64]]
+    feasible: NDArray[np.bool_]
+    reasons: tuple
+
+
+def check_links(links) -> NDArray[np.float64]:
+    """Links as a (D, 3) float array of positive finite lengths; raise naming the bad one."""
+    arr = np.asarray(links, dtype=float)
+    arr = arr.reshape(1, -1) if arr.ndim == 1 else arr
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InvalidParameterError('links', np.shape(links), 'must be D x 3 lengths')
+    bad = ~np.isfinite(arr) | (arr <= 0.0)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise InvalidParameterError(f'a{j + 1}', float(arr[i, j]), 'must be finite and > 0')
+    return arr
+
+
+def evaluate(path: Path, links, material: Material = Material(), gradient: bool = False,
+             backend: str = 'numpy', margin: float = 0.0, strict: bool = False) -> Evaluation:
+    """Inverse kinematics and dynamics of designs ``links`` (D x 3 or 3) along ``path``.
+
+    ``margin`` is the fraction of reach kept clear of the stretched and folded
+    configurations. Designs that cannot follow the path are flagged in ``feasible``, or
+    with ``strict=True`` raise :class:`~dimopt_ros.core.errors.UnreachableError` for the
+    first bad sample. A path sample on the z0 axis always raises.
+    """
+    choice('backend', backend, BACKENDS)
+    links = check_links(links)
+    geo = path_geometry(path)
+    feasible, details = reach_violations(path, links, margin)
+    if strict and not feasible.all():
+        raise_unreachable(path, details[int(np.flatnonzero(~feasible)[0])])
+    reasons = tuple('' if d is None else
+                    f'{d[0]} at sample {d[1]} (t={path.times[d[1]]:.6g} s): distance '
+                    f'{d[2]:.6g} m, limit {d[3]:.6g} m' for d in details)
+    if backend == 'pinocchio':
+        return _evaluate_pinocchio(path, geo, links, material, feasible, reasons)
+    D, N = links.shape[0], path.samples
+    cols = [links[:, j:j + 1] for j in range(3)]
+    if gradient:
+        cols = [ad.Dual.variable(c, j, 3) for j, c in enumerate(cols)]
+    z, zd, zdd = path.positions[:, 2], path.velocities[:, 2], path.accelerations[:, 2]
+    motion = inverse_kinematics(geo, z, zd, zdd, *cols, material.elbow)
+    tau = newton_euler(motion, *cols, material.mass_per_length, material.radius,
+                       material.gravity)
+
+    def stack(comps):
+        return np.stack([np.broadcast_to(ad.value(c), (D, N)) for c in comps], axis=-1)
+
+    def jac(comps):
+        return np.stack([ad.deriv(c, (D, N), 3) for c in comps], axis=-2)
+
+    out = dict(q=stack(motion.q), qd=stack(motion.qd), qdd=stack(motion.qdd), tau=stack(tau),
+               dqd=jac(motion.qd) if gradient else None, dtau=jac(tau) if gradient else None)
+    for arr in out.values():
+        if arr is not None:
+            arr[~feasible] = 0.0
+    return Evaluation(links, path.times, feasible=feasible, reasons=reasons, **out)
+
+
+def _evaluate_pinocchio(path, geo, links, material, feasible, reasons) -> Evaluation:
+    from .pinocchio_backend import rnea_torques
+    D, N = links.shape[0], path.samples
+    q = np.zeros((D, N, 3))
+    qd, qdd, tau = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
+    z, zd, zdd = path.positions[:, 2], path.velocities[:, 2], path.accelerations[:, 2]
+    for i in np.flatnonzero(feasible):
+        a1, a2, a3 = links[i]
+        motion = inverse_kinematics(geo, z, zd, zdd, a1, a2, a3, material.elbow)
+        for arr, comps in ((q, motion.q), (qd, motion.qd), (qdd, motion.qdd)):
+            arr[i] = np.stack([np.broadcast_to(c, (1, N))[0] for c in comps], axis=-1)
+        tau[i] = rnea_torques(material.arm(links[i]), q[i], qd[i], qdd[i])
+    return Evaluation(links, path.times, q, qd, qdd, tau, None, None, feasible, reasons)

@@ -1,0 +1,131 @@
+"""Evaluations through the ROS graph: the search's evaluator, served by dynamics nodes.
+
+:class:`GraphEvaluator` is called by the core's search from a worker thread with a batch
+of designs; it publishes one DesignCandidate per design, spreading them over the dynamics
+nodes it sees subscribed to the candidates topic, and blocks until every answer is in.
+Answers are correlated by run id and candidate id; stale, duplicate and foreign profiles
+are ignored and counted. A missing answer is re-sent (to another node when there is one)
+after ``timeout`` seconds; after ``retries`` re-sends the batch fails with
+:class:`~dimopt_ros.core.errors.EvaluationError`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from typing import Callable
+
+import numpy as np
+from dimopt_msgs.msg import TorqueProfile
+
+from .conversions import candidate_to_msg, evaluation_from_profiles
+from .core.errors import DimoptError, EvaluationError
+from .core.evaluate import Evaluation, Material
+
+
+class GraphEvaluator:
+    def __init__(self, run_id: str, path_id: str, material: Material,
+                 publish: Callable, evaluators: Callable[[], list],
+                 timeout: float, retries: int) -> None:
+        self.run_id, self.path_id, self.material = run_id, path_id, material
+        self._publish = publish                # DesignCandidate -> None
+        self._evaluators = evaluators          # () -> names of live dynamics nodes
+        self.timeout, self.retries = timeout, retries
+        self._cond = threading.Condition()
+        self._pending: dict = {}               # candidate id -> TorqueProfile or None
+        self._sent: dict = {}                  # candidate id -> (links, gradient)
+        self._next_id = 0
+        self._rr = 0
+        self._suspect: set = set()
+        self.counts: Counter = Counter()       # answers per dynamics node
+        self.ignored: Counter = Counter()      # stale / duplicate / foreign / malformed
+        self.cancelled = False
+
+    # called from the executor thread
+    def on_profile(self, msg: TorqueProfile) -> None:
+        with self._cond:
+            if msg.run_id != self.run_id:
+                self.ignored['foreign'] += 1
+                return
+            if msg.candidate_id not in self._pending:
+                self.ignored['stale'] += 1
+                return
+            if self._pending[msg.candidate_id] is not None:
+                self.ignored['duplicate'] += 1
+                return
+            links, gradient = self._sent[msg.candidate_id]
+            if not np.array_equal(np.asarray(msg.link_lengths), links):
+                self.ignored['mismatched'] += 1
+                return
+            try:
+                evaluation_from_profiles(links, [msg], gradient)
+            except DimoptError:
+                self.ignored['malformed'] += 1
+                return
+            self._pending[msg.candidate_id] = msg
+            self.counts[msg.evaluator] += 1
+            self._suspect.discard(msg.evaluator)
+            self._cond.notify_all()
+
+    def cancel(self) -> None:
+        with self._cond:
+            self.cancelled = True
+            self._cond.notify_all()
+
+    def _assign(self, avoid: str = '') -> str:
+        names = sorted(self._evaluators())
+        live = [n for n in names if n not in self._suspect] or names
+        choices = [n for n in live if n != avoid] or live
+        if not choices:
+            return ''
+        self._rr += 1
+        return choices[self._rr % len(choices)]
+
+    def __call__(self, links, gradient: bool) -> Evaluation:
+        links = np.atleast_2d(np.asarray(links, dtype=float))
+        ids = list(range(self._next_id, self._next_id + links.shape[0]))
+        self._next_id += links.shape[0]
+        sent = {}
+        with self._cond:
+            for cid, L in zip(ids, links):
+                self._pending[cid] = None
+                self._sent[cid] = (L.copy(), gradient)
+        for cid, L in zip(ids, links):
+            sent[cid] = self._send(cid, L, gradient, '')
+        for attempt in range(self.retries + 1):
+            deadline = time.monotonic() + self.timeout
+            with self._cond:
+                while not self.cancelled and any(self._pending[c] is None for c in ids):
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+                if self.cancelled:
+                    raise EvaluationError('run cancelled')
+                missing = [c for c in ids if self._pending[c] is None]
+            if not missing:
+                break
+            for c in missing:
+                if sent[c]:
+                    self._suspect.add(sent[c])
+            if attempt == self.retries:
+                raise EvaluationError(
+                    f'no answer for {len(missing)} of {len(ids)} candidates after '
+                    f'{self.retries} re-sends ({self.timeout:g} s timeout each): is a '
+                    f'dynamics_node running on this ROS_DOMAIN_ID?')
+            for c in missing:
+                sent[c] = self._send(c, links[ids.index(c)], gradient, sent[c])
+        with self._cond:
+            profiles = [self._pending.pop(c) for c in ids]
+            for c in ids:
+                del self._sent[c]
+        try:
+            return evaluation_from_profiles(links, profiles, gradient)
+        except DimoptError as e:
+            raise EvaluationError(f'malformed torque profile: {e}') from e
+
+    def _send(self, cid: int, links, gradient: bool, avoid: str) -> str:
+        name = self._assign(avoid)
+        self._publish(candidate_to_msg(self.run_id, cid, links, self.material, self.path_id,
+                                       name, gradient))
+        return name

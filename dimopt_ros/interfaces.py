@@ -1,0 +1,31 @@
+"""Topic names and QoS profiles of the design loop, as named constants.
+
+Topic names are relative, under one namespace ``dimopt/``: start the nodes in a ROS
+namespace (``--ros-args -r __ns:=/robot1``) to run several loops side by side.
+"""
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+TOPIC_PATH = 'dimopt/path'                    # dimopt_msgs/CartesianPath
+TOPIC_PATH_VIZ = 'dimopt/path_viz'            # nav_msgs/Path (RViz / Foxglove)
+TOPIC_PATH_INPUT = 'dimopt/path_input'        # nav_msgs/Path from another planner
+TOPIC_CANDIDATES = 'dimopt/candidates'        # dimopt_msgs/DesignCandidate
+TOPIC_PROFILES = 'dimopt/torque_profiles'     # dimopt_msgs/TorqueProfile
+TOPIC_JOINT_STATES = 'dimopt/joint_states'    # sensor_msgs/JointState, one per sample
+TOPIC_STATUS = 'dimopt/status'                # dimopt_msgs/OptimizationStatus
+TOPIC_RESULT = 'dimopt/result'                # dimopt_msgs/OptimizationResult
+TOPIC_RUN_REQUEST = 'dimopt/run_request'      # dimopt_msgs/RunRequest
+
+# a path and a result are states: late joiners get the last one
+LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# requests and answers of the loop: reliable, deep enough for a whole batch
+WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+# the joint-state stream and status: reliable, volatile
+STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)

@@ -1,0 +1,43 @@
+"""The one ``main()`` of every node: Jazzy's shape, plus ``--help``.
+
+``rclpy.init()``; spin; KeyboardInterrupt and ExternalShutdownException end quietly;
+``finally: destroy_node(); rclpy.try_shutdown()``. ``--help`` (before ``--ros-args``)
+prints the node's description and exits 0 without starting ROS.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Optional, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from ..core.errors import DimoptError
+
+
+def run_node(name: str, make: Callable[[], Node], doc: str,
+             args: Optional[Sequence[str]] = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if '-h' in own or '--help' in own:
+        print(f'usage: ros2 run dimopt_ros {name} [--ros-args -p NAME:=VALUE ...]\n')
+        print(doc.strip())
+        return 0
+    rclpy.init(args=argv)
+    node = None
+    try:
+        node = make()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except DimoptError as e:
+        print(f'{name}: error: {e}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
