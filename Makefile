@@ -54,11 +54,16 @@ test: setup
 lint: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
 
+# discovery stays on this machine unless the caller says otherwise
+DISCOVERY := ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+
 demo: setup
-	$(VENV_ABS)/bin/dimopt run --start 1.5 0 1 --goal 1.5 1 1 --duration 1 --samples 101
+	$(DISCOVERY) $(VENV_ABS)/bin/dimopt run --start 1.5 0 1 --goal 1.5 1 1 --duration 1 \
+	    --samples 101
 
 bench: setup
 	$(PY) bench/bench_core.py
+	$(DISCOVERY) $(PY) bench/bench_graph.py
 
 clean:
 	rm -rf $(BUILD) $(VENV)

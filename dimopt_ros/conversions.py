@@ -5,6 +5,7 @@
 """
 from __future__ import annotations
 
+import json
 from typing import Iterable, Optional
 
 import numpy as np
@@ -266,6 +267,7 @@ def result_from_msg(msg: OptimizationResult) -> dict:
             'gradient_norm': msg.gradient_norm, 'method': msg.method,
             'far_distance': msg.far_distance, 'near_distance': msg.near_distance,
             'margin': msg.margin, 'seed': msg.seed,
+            'settings': json.loads(msg.settings_json) if msg.settings_json else {},
             'evaluations_per_node': dict(zip(msg.evaluators,
                                              (int(c) for c in msg.evaluator_counts))),
             'recording': msg.recording,

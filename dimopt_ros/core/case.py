@@ -24,7 +24,7 @@ class Case:
     @classmethod
     def from_dict(cls, d: dict) -> 'Case':
         search = dict(d.get('search', {}))
-        for key in ('a1_bounds', 'start'):
+        for key in ('a1_bounds', 'initial'):
             if search.get(key) is not None:
                 search[key] = tuple(search[key])
         path = dict(d['path'])

@@ -8,7 +8,10 @@ Gravity g along -z0 enters as an upward base acceleration. Every quantity is a 3
 components that may be (D, N) arrays or duals, so one pass serves D designs at N samples
 and, with duals, gives d tau / d a exactly.
 
-Joint axes: z0 for joint 1; w = (sin theta1, -cos theta1, 0) for joints 2 and 3.
+Every vector is expressed in the basis of frame 1 (x along the arm's plane, radially out;
+z along z0), which turns with joint 1: cross and dot products do not depend on the basis,
+and in this one most components are structurally zero (see :mod:`vec`). Joint axes: z0
+for joint 1; w = -y1 for joints 2 and 3.
 """
 from __future__ import annotations
 
@@ -36,18 +39,16 @@ def _point_acceleration(a_origin, alpha, omega, offset):
 
 def newton_euler(motion: JointMotion, a1, a2, a3, mass_per_length, radius, gravity):
     """Joint torques ``(tau1, tau2, tau3)`` [N m] for the joint motion and the design."""
-    q1, q2, q3 = motion.q
+    _q1, q2, q3 = motion.q
     qd1, qd2, qd3 = motion.qd
     qdd1, qdd2, qdd3 = motion.qdd
-    c1, s1 = ad.cos(q1), ad.sin(q1)
     c2, s2 = ad.cos(q2), ad.sin(q2)
     c23, s23 = ad.cos(q2 + q3), ad.sin(q2 + q3)
-    zero = 0.0 * c1
-    z0 = (zero, zero, zero + 1.0)
-    e_r = (c1, s1, zero)
-    w = (s1, -c1, zero)
-    u2 = (c2 * c1, c2 * s1, s2)
-    u3 = (c23 * c1, c23 * s1, s23)
+    z0 = (0, 0, 1)
+    e_r = (1, 0, 0)
+    w = (0, -1, 0)
+    u2 = (c2, 0, s2)
+    u3 = (c23, 0, s23)
 
     # outward: angular velocities and accelerations
     om1 = vec.scale(qd1, z0)
@@ -58,7 +59,7 @@ def newton_euler(motion: JointMotion, a1, a2, a3, mass_per_length, radius, gravi
     al3 = vec.add(al2, vec.scale(qdd3, w), vec.scale(qd3 * qd1, e_r))
 
     # outward: linear accelerations (joint 2's origin is on z0: only the base's)
-    a_o2 = (zero, zero, zero + gravity)
+    a_o2 = (0, 0, gravity if gravity else 0)
     r2 = vec.scale(a2, u2)
     r3 = vec.scale(a3, u3)
     a_c2 = _point_acceleration(a_o2, al2, om2, vec.scale(0.5, r2))
@@ -74,10 +75,10 @@ def newton_euler(motion: JointMotion, a1, a2, a3, mass_per_length, radius, gravi
     n_in3 = _cylinder_moment(m3, a3, radius, u3, om3, al3)
 
     # inward: forces and moments at each joint's origin
-    f3 = f_in3
     n3 = vec.add(n_in3, vec.cross(vec.scale(0.5, r3), f_in3))
-    f2 = vec.add(f_in2, f3)
-    n2 = vec.add(n_in2, n3, vec.cross(vec.scale(0.5, r2), f_in2), vec.cross(r2, f3))
+    f2 = vec.add(f_in2, f_in3)
+    n2 = vec.add(n_in2, n3, vec.cross(vec.scale(0.5, r2), f_in2), vec.cross(r2, f_in3))
     r1 = vec.scale(a1, z0)
     n1 = vec.add(n_in1, n2, vec.cross(vec.scale(0.5, r1), f_in1), vec.cross(r1, f2))
-    return (vec.dot(n1, z0), vec.dot(n2, w), vec.dot(n3, w))
+    tau = (vec.dot(n1, z0), vec.dot(n2, w), vec.dot(n3, w))
+    return tuple(0.0 * qd2 if type(t) is int else t for t in tau)

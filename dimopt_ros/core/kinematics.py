@@ -47,7 +47,14 @@ class PathGeometry:
 
 
 def path_geometry(path: Path) -> PathGeometry:
-    """Cylindrical coordinates of the path about z0; raise if a sample is on the axis."""
+    """Cylindrical coordinates of the path about z0 (computed once per path); raise if a
+    sample is on the axis."""
+    if 'geometry' not in path.cache:
+        path.cache['geometry'] = _path_geometry(path)
+    return path.cache['geometry']
+
+
+def _path_geometry(path: Path) -> PathGeometry:
     x, y = path.positions[:, 0], path.positions[:, 1]
     xd, yd = path.velocities[:, 0], path.velocities[:, 1]
     xdd, ydd = path.accelerations[:, 0], path.accelerations[:, 1]

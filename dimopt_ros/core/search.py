@@ -42,7 +42,7 @@ class SearchSettings:
     a1_bounds: tuple[float, float] = (0.1, 3.0)
     min_length: float = 0.01          # [m] lower bound of a2, a3
     max_reach_factor: float = 3.0     # a2 + a3 <= factor * d_far
-    start: Optional[tuple[float, ...]] = None   # start design of dfp/slsqp (a2, a3)
+    initial: Optional[tuple[float, ...]] = None   # start design of dfp/slsqp (a2, a3)
     seed: int = 0
     grid: int = 14                    # grid points per axis of the global stage
     random_points: int = 16           # seeded random designs added to the grid
@@ -66,12 +66,12 @@ class SearchSettings:
         lo, hi = (finite('a1_bounds', b) for b in self.a1_bounds)
         if not 0.0 < lo < hi:
             raise InvalidParameterError('a1_bounds', self.a1_bounds, 'must be 0 < lo < hi')
-        if self.start is not None:
+        if self.initial is not None:
             n = 3 if self.optimize_a1 else 2
-            if len(self.start) != n:
-                raise InvalidParameterError('start', self.start, f'must hold {n} lengths')
-            for v in self.start:
-                positive('start', v)
+            if len(self.initial) != n:
+                raise InvalidParameterError('initial', self.initial, f'must hold {n} lengths')
+            for v in self.initial:
+                positive('initial', v)
 
 
 @dataclass(frozen=True)
@@ -254,8 +254,8 @@ class Problem:
         return np.column_stack([0.5 * (s + diff), 0.5 * (s - diff)])
 
     def default_start(self) -> NDArray[np.float64]:
-        if self.settings.start is not None:
-            return np.asarray(self.settings.start, dtype=float)
+        if self.settings.initial is not None:
+            return np.asarray(self.settings.initial, dtype=float)
         x = self.from_unit(np.array([0.1]), np.array([0.0]))[0]
         return np.concatenate([[self.settings.a1], x]) if self.nvar == 3 else x
 

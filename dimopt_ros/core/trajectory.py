@@ -5,7 +5,7 @@ All positions are in the base frame [m]; times [s]; speeds [m/s]; accelerations 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
@@ -61,6 +61,7 @@ class PathSpec:
                     'acceleration', self.acceleration,
                     'a trapezoidal profile takes acceleration and one of duration, '
                     'peak_speed')
+        self.timing()   # raises if the timing values cannot all hold
 
     @property
     def length(self) -> float:
@@ -104,6 +105,7 @@ class Path:
     positions: NDArray[np.float64]
     velocities: NDArray[np.float64]
     accelerations: NDArray[np.float64]
+    cache: dict = field(default_factory=dict, compare=False, repr=False)  # derived data
 
     @property
     def samples(self) -> int:

@@ -144,7 +144,8 @@ class OptimizerNode(Node):
         state = 'succeeded' if result is not None else 'failed'
         self._publish_status(run_id, state, problem, message)
         self._result.publish(result_to_msg(
-            run_id, result, message, counts, json.dumps(s), started, time.time(),
+            run_id, result, message, counts, json.dumps(result.settings if result else s),
+            started, time.time(),
             history=result.history if result is not None else ()))
         log.info(f'run {run_id} {state}: {message}')
         self.evaluator = None

@@ -1,0 +1,233 @@
+"""The design loop as separate processes over real DDS."""
+from __future__ import annotations
+
+import json
+import math
+import signal
+
+import numpy as np
+import pytest
+from dimopt_msgs.msg import (CartesianPath, DesignCandidate, OptimizationResult,
+                             OptimizationStatus, RunRequest, TorqueProfile)
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path as NavPath
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from conftest import run_cli
+from dimopt_ros.conversions import candidate_to_msg, path_to_msg, result_from_msg
+from dimopt_ros.core.case import Case
+from dimopt_ros.core.evaluate import Material
+from dimopt_ros.core.search import SearchSettings
+from dimopt_ros.core.trajectory import PathSpec, make_path
+from dimopt_ros.interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PATH,
+                                   TOPIC_PATH_INPUT, TOPIC_PROFILES, TOPIC_RESULT,
+                                   TOPIC_RUN_REQUEST, TOPIC_STATUS, WORK_QOS)
+
+CASE = ['--start', 1.5, 0, 1, '--goal', 1.5, 1, 1, '--duration', 1.0, '--samples', 101]
+
+
+def test_run_through_the_graph_equals_in_process():
+    graph = json.loads(run_cli('run', *CASE, '--gravity', 9.81, '--json').stdout)
+    local = json.loads(run_cli('optimize', *CASE, '--gravity', 9.81, '--json').stdout)
+    assert graph['success'], graph['message']
+    np.testing.assert_allclose(graph['links'], local['links'], rtol=0, atol=1e-6)
+    assert graph['objective'] == pytest.approx(local['objective'], rel=1e-9)
+    assert graph['evaluations'] == local['evaluations']
+    assert sum(graph['evaluations_per_node'].values()) >= graph['evaluations'] - 1
+    for key in local:
+        assert key in graph, key
+
+
+class Loop:
+    """A test's view of the loop: requests runs and collects status and results."""
+
+    def __init__(self, ros) -> None:
+        self.ros = ros
+        self.node = ros.node('loop_probe')
+        self.status, self.results = [], []
+        self.node.create_subscription(OptimizationStatus, TOPIC_STATUS, self.status.append,
+                                      STREAM_QOS)
+        self.node.create_subscription(OptimizationResult, TOPIC_RESULT, self.results.append,
+                                      LATCHED_QOS)
+        self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
+
+    def start(self, run_id: str, **fields) -> None:
+        self.ros.spin_until(lambda: self.request.get_subscription_count() > 0,
+                            what='optimizer_node to listen')
+        self.request.publish(RunRequest(run_id=run_id, gravity=-1.0, margin=-1.0, **fields))
+
+    def result(self, run_id: str, timeout: float = 120.0) -> dict:
+        self.ros.spin_until(lambda: any(r.run_id == run_id for r in self.results),
+                            timeout=timeout, what=f'the result of {run_id}')
+        return result_from_msg(next(r for r in self.results if r.run_id == run_id))
+
+    def evaluations(self, run_id: str) -> int:
+        return max([s.evaluations for s in self.status if s.run_id == run_id], default=0)
+
+
+def start_path(procs, **params):
+    procs.start('trajectory_node', 'trajectory_node', start=[1.5, 0.0, 1.0],
+                goal=[1.5, 1.0, 1.0], duration=1.0, samples=101, **params)
+
+
+def test_two_dynamics_nodes_share_the_work_and_one_may_die(procs, ros):
+    start_path(procs)
+    procs.start('dynamics_node', 'dyn_a')
+    victim = procs.start('dynamics_node', 'dyn_b')
+    procs.start('optimizer_node', 'optimizer_node', method='dfp', timeout=1.0, retries=3)
+    loop = Loop(ros)
+    probe = loop.node
+    ros.spin_until(lambda: len(probe.get_subscriptions_info_by_topic(
+        '/' + TOPIC_CANDIDATES)) >= 2, what='both dynamics nodes')
+    loop.start('kill-run')
+    ros.spin_until(lambda: loop.evaluations('kill-run') >= 20, what='20 evaluations')
+    victim.send_signal(signal.SIGKILL)
+    out = loop.result('kill-run')
+    assert out['success'], out['message']
+    local = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=101),
+                 search=SearchSettings(method='dfp')).solve()
+    np.testing.assert_allclose(out['links'], local.links, rtol=0, atol=1e-6)
+    counts = out['evaluations_per_node']
+    assert counts.get('/dyn_a', 0) > 0 and counts.get('/dyn_b', 0) > 0, counts
+    assert counts['/dyn_a'] > counts['/dyn_b']
+
+
+def test_without_dynamics_node_the_run_fails_clearly(procs, ros):
+    start_path(procs)
+    procs.start('optimizer_node', 'optimizer_node', timeout=0.5, retries=1)
+    loop = Loop(ros)
+    loop.start('lonely')
+    out = loop.result('lonely', timeout=60.0)
+    assert not out['success']
+    assert 'no answer' in out['message'] and 'dynamics_node' in out['message']
+    ros.spin_until(lambda: any(s.state == 'failed' for s in loop.status), what='failed')
+
+
+def _good_candidate(cid: int) -> DesignCandidate:
+    return candidate_to_msg('hostile', cid, [1.0, 1.0, 0.9], Material(), '')
+
+
+def _hostile_paths():
+    good = path_to_msg(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0,
+                                          samples=11)), 'good')
+    short = path_to_msg(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0,
+                                           samples=11)), 'short')
+    short.velocities = list(short.velocities)[:-3]
+    nan = path_to_msg(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0,
+                                         samples=11)), 'nan')
+    nan.positions[4] = math.nan
+    huge = CartesianPath(path_id='huge')
+    huge.times = np.zeros(10 ** 7)
+    return good, [short, nan, huge]
+
+
+def test_hostile_input_is_rejected_and_the_node_keeps_serving(procs, ros):
+    procs.start('dynamics_node', 'dyn', stream_joint_states=False)
+    node = ros.node('hostile')
+    answers = []
+    node.create_subscription(TorqueProfile, TOPIC_PROFILES, answers.append, WORK_QOS)
+    paths = node.create_publisher(CartesianPath, TOPIC_PATH, LATCHED_QOS)
+    nav = node.create_publisher(NavPath, TOPIC_PATH_INPUT, 10)
+    cands = node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+    ros.spin_until(lambda: paths.get_subscription_count() and cands.get_subscription_count()
+                   and nav.get_subscription_count(), what='dyn to subscribe')
+    good, bad_paths = _hostile_paths()
+    paths.publish(good)
+    cid = 0
+
+    def still_served():
+        nonlocal cid
+        cid += 1
+        cands.publish(_good_candidate(cid))
+        ros.spin_until(lambda: any(a.candidate_id == cid and a.feasible for a in answers),
+                       what=f'an answer to good candidate {cid}')
+
+    still_served()
+
+    def rejected(kind: str, count: int):
+        ros.spin_until(lambda: f'rejected {kind} ({count} so far)' in procs.log('dyn'),
+                       what=f'rejection {count} of a {kind}')
+
+    for k, bad in enumerate(bad_paths, start=1):
+        paths.publish(bad)
+        rejected('path', k)
+        paths.publish(good)      # the loop goes on with the good path
+        still_served()
+    for pose_count in (2, 0):
+        msg = NavPath(poses=[PoseStamped() for _ in range(pose_count)])
+        nav.publish(msg)
+        still_served()
+    hostile = []
+    for field, value in (('link_lengths', [1.0, -1.0, 1.0]), ('link_lengths',
+                                                              [1.0, math.nan, 1.0]),
+                         ('link_lengths', [1.0, math.inf, 1.0]), ('gravity', math.nan),
+                         ('elbow', 'sideways'), ('path_id', 'no-such-path')):
+        cid += 1
+        msg = _good_candidate(cid)
+        setattr(msg, field, value)
+        cands.publish(msg)
+        hostile.append(cid)
+        still_served()
+    by_id = {a.candidate_id: a for a in answers}
+    for h in hostile[:-1]:            # answered as infeasible, with the reason
+        assert not by_id[h].feasible and by_id[h].reason, h
+    assert hostile[-1] not in by_id   # unknown path: no answer, a counted rejection
+    rejected('candidate', len(hostile))
+    log = procs.log('dyn')
+    assert 'velocities=30: must hold 3 values per sample (33)' in log
+    assert 'positions=' in log and 'more than 100000 samples' in log
+    assert 'link_lengths[1]=nan' in log and "unknown path 'no-such-path'" in log
+
+
+def test_optimizer_ignores_foreign_and_broken_profiles(procs, ros):
+    start_path(procs)
+    procs.start('dynamics_node', 'dyn', stream_joint_states=False)
+    procs.start('optimizer_node', 'optimizer_node', method='slsqp', timeout=2.0)
+    loop = Loop(ros)
+    noise = loop.node.create_publisher(TorqueProfile, TOPIC_PROFILES, WORK_QOS)
+    loop.start('noisy')
+    for cid in range(5):
+        noise.publish(TorqueProfile(run_id='someone-else', candidate_id=cid))
+        noise.publish(TorqueProfile(run_id='noisy', candidate_id=cid, feasible=True,
+                                    torques=[1.0], times=[0.0, 1.0]))
+    out = loop.result('noisy')
+    assert out['success'], out['message']
+    local = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=101),
+                 search=SearchSettings(method='slsqp')).solve()
+    np.testing.assert_allclose(out['links'], local.links, rtol=0, atol=1e-6)
+    loop.start('bad-settings', method='newton')
+    bad = loop.result('bad-settings')
+    assert not bad['success'] and 'method' in bad['message'] and 'newton' in bad['message']
+
+
+def test_trajectory_parameters_change_at_run_time(procs, ros):
+    start_path(procs)
+    node = ros.node('param_probe')
+    got = []
+    node.create_subscription(CartesianPath, TOPIC_PATH, got.append, LATCHED_QOS)
+    ros.spin_until(lambda: got, what='the first path')
+    client = AsyncParameterClient(node, 'trajectory_node')
+    ros.spin_until(lambda: client.services_are_ready(), what='parameter services')
+
+    def set_param(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        ros.spin_until(future.done, what=f'set {name}')
+        return future.result().results[0]
+
+    res = set_param('goal', [1.5, 1.2, 1.0])
+    assert res.successful, res.reason
+    ros.spin_until(lambda: len(got) >= 2, what='the new path')
+    assert got[-1].path_id != got[0].path_id
+    assert got[-1].goal.y == 1.2
+    for value, needle in (([50.0, 0.0, 1.0], 'max_reach'), ([math.nan, 0.0, 1.0], 'finite'),
+                          ([-1.5, 0.0, 1.0], 'z0 axis')):
+        res = set_param('goal', value)
+        assert not res.successful and needle in res.reason, res.reason
+    res = set_param('samples', 1)
+    assert not res.successful
+    ros.spin_until(lambda: client.services_are_ready(), what='the node to stay up')
+    got_goal = client.get_parameters(['goal'])
+    ros.spin_until(got_goal.done, what='get goal')
+    assert list(got_goal.result().values[0].double_array_value) == [1.5, 1.2, 1.0]
+    assert len(got) == 2

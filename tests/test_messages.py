@@ -1,0 +1,135 @@
+"""Every dimopt_msgs message crosses real DDS unchanged; every conversion round-trips."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dimopt_msgs import msg as dm
+from msgfill import fill
+
+from dimopt_ros import conversions as cv
+from dimopt_ros.core.case import Case
+from dimopt_ros.core.errors import InvalidParameterError
+from dimopt_ros.core.evaluate import Material, evaluate
+from dimopt_ros.core.trajectory import PathSpec, make_path
+from dimopt_ros.interfaces import LATCHED_QOS, WORK_QOS
+
+TYPES = [dm.CartesianPath, dm.DesignCandidate, dm.TorqueProfile, dm.OptimizationStatus,
+         dm.OptimizationResult, dm.RunRequest, dm.EvaluatedDesign]
+
+
+def test_every_message_type_is_tested():
+    defined = {n for n in dir(dm) if not n.startswith('_') and isinstance(getattr(dm, n), type)}
+    assert defined == {t.__name__ for t in TYPES}
+
+
+@pytest.mark.parametrize('qos', [WORK_QOS, LATCHED_QOS], ids=['volatile', 'latched'])
+def test_every_message_crosses_dds_field_for_field(ros, qos):
+    sender, receiver = ros.node('sender'), ros.node('receiver')
+    got = {t.__name__: [] for t in TYPES}
+    pubs = {}
+    for t in TYPES:
+        topic = f'test/{t.__name__.lower()}'
+        receiver.create_subscription(t, topic, got[t.__name__].append, qos)
+        pubs[t.__name__] = (sender.create_publisher(t, topic, qos), fill(t()))
+    ros.spin_until(lambda: all(p.get_subscription_count() for p, _ in pubs.values()),
+                   what='subscriptions to match')
+    for pub, msg in pubs.values():
+        pub.publish(msg)
+    ros.spin_until(lambda: all(got.values()), what='every message')
+    for name, (_, msg) in pubs.items():
+        assert got[name][0] == msg, name
+        assert got[name][0] != type(msg)(), name     # the filled message is not default
+
+
+def test_the_field_comparison_can_fail():
+    a, b = fill(dm.TorqueProfile()), None
+    b = dm.TorqueProfile(**{f: getattr(a, f) for f in a.get_fields_and_field_types()})
+    assert a == b
+    b.torques = list(b.torques)[:-1] + [b.torques[-1] + 1e-12]
+    assert a != b
+
+
+def _path():
+    return make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=21))
+
+
+def test_path_round_trip_keeps_arrays_and_spec():
+    path = _path()
+    back = cv.path_from_msg(cv.path_to_msg(path, 'p1', 'world', 12.5))
+    for name in ('times', 'positions', 'velocities', 'accelerations'):
+        assert np.array_equal(getattr(back, name), getattr(path, name)), name
+    assert back.spec.start == path.spec.start and back.spec.goal == path.spec.goal
+    assert back.spec.timing() == pytest.approx(path.spec.timing(), rel=1e-15)
+
+
+def test_nav_path_round_trip_differentiates_smoothly():
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=201))
+    nav = cv.path_to_nav(path, 'world', 100.0)
+    assert nav.poses[-1].header.stamp.sec == 101
+    back = cv.path_from_nav(nav)
+    np.testing.assert_allclose(back.times, path.times, atol=2e-9)
+    np.testing.assert_allclose(back.positions, path.positions, atol=1e-12)
+    inner = slice(2, -2)
+    np.testing.assert_allclose(back.velocities[inner], path.velocities[inner], atol=0.03)
+
+
+def test_candidate_round_trip_and_validation():
+    mat = Material(mass_per_length=2.0, radius=0.05, gravity=9.81, elbow='down')
+    msg = cv.candidate_to_msg('r', 4, [1.0, 0.7, 0.6], mat, 'p', '/dyn', True)
+    links, back = cv.candidate_from_msg(msg)
+    assert list(links) == [1.0, 0.7, 0.6] and back == mat
+    msg.link_lengths[1] = math.nan
+    with pytest.raises(InvalidParameterError, match=r'link_lengths\[1\]'):
+        cv.candidate_from_msg(msg)
+
+
+def test_profile_round_trip_rebuilds_the_evaluation():
+    path = _path()
+    ev = evaluate(path, [[1.0, 1.0, 0.9], [1.0, 0.2, 0.2]], Material(gravity=9.81),
+                  gradient=True)
+    cand = cv.candidate_to_msg('r', 1, ev.links[0], Material(), 'p')
+    msgs = [cv.profile_to_msg(ev, i, cand, 'p', '/dyn', 1.0) for i in range(2)]
+    assert not msgs[1].feasible and 'out of reach' in msgs[1].reason
+    back = cv.evaluation_from_profiles(ev.links, msgs, gradient=True)
+    for name in ('q', 'qd', 'qdd', 'tau', 'dtau', 'dqd'):
+        assert np.array_equal(getattr(back, name), getattr(ev, name)), name
+    assert list(back.feasible) == [True, False]
+
+
+@pytest.mark.parametrize('field,value', [('torques', [1.0, 2.0]),
+                                         ('velocities', [math.nan] * 63),
+                                         ('torque_jacobian', [0.0] * 10)])
+def test_malformed_profiles_are_refused_naming_the_field(field, value):
+    path = _path()
+    ev = evaluate(path, [1.0, 1.0, 0.9], gradient=True)
+    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg('r', 1, ev.links[0], Material()),
+                            'p', '/dyn', 1.0)
+    setattr(msg, field, value)
+    with pytest.raises(InvalidParameterError) as e:
+        cv.evaluation_from_profiles(ev.links, [msg], gradient=True)
+    assert e.value.field == field
+
+
+def test_joint_states_carry_the_torques_in_effort():
+    path = _path()
+    ev = evaluate(path, [1.0, 1.0, 0.9], Material(gravity=9.81))
+    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg('r', 1, ev.links[0], Material()),
+                            'p', '/dyn', 1.0)
+    states = cv.joint_states(msg, 50.0)
+    assert len(states) == 21 and list(states[0].name) == ['joint1', 'joint2', 'joint3']
+    np.testing.assert_array_equal([s.effort for s in states], ev.tau[0])
+    assert cv.time_from_msg(states[-1].header.stamp) == pytest.approx(51.0)
+
+
+def test_result_round_trip():
+    result = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0)).solve()
+    msg = cv.result_to_msg('r1', result, 'ok', {'/a': 3, '/b': 4}, '{}', 1.0, 2.0,
+                           'x.mcap', result.history)
+    out = cv.result_from_msg(msg)
+    assert out['links'] == list(result.links) and out['objective'] == result.objective
+    assert out['evaluations_per_node'] == {'/a': 3, '/b': 4}
+    assert len(out['history']) == len(result.history)
+    assert out['history'][0]['links'] == list(result.history[0].links)
