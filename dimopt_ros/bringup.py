@@ -59,6 +59,21 @@ def node_params(a) -> tuple[dict, dict]:
     return traj, opt
 
 
+def stop_processes(procs, timeout: float = 10.0) -> None:
+    """SIGINT every running process (a node's clean shutdown), then wait; kill
+    whatever is still running after ``timeout`` seconds."""
+    procs = list(procs)
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
 class Graph:
     """The loop's processes; a context manager that always stops them."""
 
@@ -86,15 +101,7 @@ class Graph:
         return [n for n, p in self.procs.items() if p.poll() is not None]
 
     def __exit__(self, *exc) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(self.procs.values())
 
 
 def run_through_graph(a, run_id: str, log_dir: FsPath, progress) -> dict:

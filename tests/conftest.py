@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import random
-import signal
 import subprocess
 import sys
 import time
@@ -57,15 +56,8 @@ class Procs:
         return (self.tmp / f'{name}.log').read_text()
 
     def stop_all(self) -> None:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in self.procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        from dimopt_ros.bringup import stop_processes
+        stop_processes(self.procs.values())
 
 
 @pytest.fixture
