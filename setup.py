@@ -7,6 +7,7 @@ NODES = {
     'trajectory_node': 'dimopt_ros.nodes.trajectory_node:main',
     'dynamics_node': 'dimopt_ros.nodes.dynamics_node:main',
     'optimizer_node': 'dimopt_ros.nodes.optimizer_node:main',
+    'replay': 'dimopt_ros.nodes.replay_node:main',
 }
 
 setup(

@@ -55,7 +55,8 @@ def node_params(a) -> tuple[dict, dict]:
            'a1': float(a.a1), 'optimize_a1': a.optimize_a1, 'seed': a.seed,
            'mass_per_length': float(a.density), 'radius': float(a.radius),
            'gravity': float(a.gravity), 'elbow': a.elbow, 'timeout': float(a.timeout),
-           'retries': a.retries}
+           'retries': a.retries, 'record': not a.no_record,
+           'bag_dir': os.path.abspath(a.bag_dir)}
     return traj, opt
 
 
@@ -195,4 +196,6 @@ def add_run_parser(sub) -> None:
     r.add_argument('--run-timeout', type=float, default=600.0,
                    help='seconds to wait for the whole run')
     r.add_argument('--log-dir', default='log/dimopt_run', help='where the nodes log')
+    r.add_argument('--bag-dir', default='bags', help='where the run is recorded (MCAP)')
+    r.add_argument('--no-record', action='store_true', help='do not record the run')
     r.set_defaults(func=cmd_run)

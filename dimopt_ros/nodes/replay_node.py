@@ -1,0 +1,105 @@
+"""replay: republish a recorded run with its original timing.
+
+    ros2 run dimopt_ros replay FILE.mcap [--rate R] [--loop] [--topics T [T ...]]
+                                          [--start-offset S]
+
+Every recorded topic (or those named) is published again with the QoS it was recorded
+with, the CDR bytes unchanged, at the recorded log times divided by ``--rate`` and
+starting ``--start-offset`` seconds into the recording. Ends after the last message
+unless ``--loop``. A missing, truncated or corrupt file is one clear error line, exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
+
+from ..core.errors import InvalidParameterError
+from ..recording.qos import qos_from_yaml
+from ..recording.reader import read_bag
+from .runner import run_node
+
+
+def message_class(type_name: str):
+    pkg, _, name = type_name.partition('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name.split('/')[-1])
+
+
+class ReplayNode(Node):
+    def __init__(self, args) -> None:
+        super().__init__('replay')
+        if not args.rate > 0:
+            raise InvalidParameterError('rate', args.rate, 'must be > 0')
+        bag = read_bag(args.file, decode=False)
+        topics = set(args.topics or bag.channels)
+        unknown = topics - set(bag.channels)
+        if unknown:
+            raise InvalidParameterError('topics', sorted(unknown),
+                                        f'not in the recording ({", ".join(bag.channels)})')
+        self.messages = [m for m in bag.messages if m.topic in topics]
+        self.pubs = {t: self.create_publisher(message_class(bag.channels[t][0]), t,
+                                              qos_from_yaml(bag.channels[t][1].get(
+                                                  'offered_qos_profiles', '')))
+                     for t in topics}
+        self.args = args
+        self.done = threading.Event()
+        self.published = 0
+        self._thread = threading.Thread(target=self._play, daemon=True)
+        self._thread.start()
+
+    def _play(self) -> None:
+        msgs = self.messages
+        if not msgs:
+            self.done.set()
+            return
+        t0 = msgs[0].log_time + int(self.args.start_offset * 1e9)
+        msgs = [m for m in msgs if m.log_time >= t0]
+        while not self.done.is_set():
+            start = time.monotonic()
+            for m in msgs:
+                due = start + (m.log_time - t0) * 1e-9 / self.args.rate
+                if self.done.wait(max(0.0, due - time.monotonic())):
+                    return
+                self.pubs[m.topic].publish(m.data)
+                self.published += 1
+            if not self.args.loop:
+                break
+        self.get_logger().info(f'replayed {self.published} messages')
+        self.done.set()
+        rclpy.try_shutdown(context=self.context)   # ends the spin: nothing more to do
+
+    def destroy_node(self) -> None:
+        self.done.set()
+        super().destroy_node()
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(prog='ros2 run dimopt_ros replay',
+                                description='republish a recorded run with its timing')
+    p.add_argument('file', help='MCAP file recorded by optimizer_node')
+    p.add_argument('--rate', type=float, default=1.0, help='speed factor')
+    p.add_argument('--loop', action='store_true', help='start again at the end')
+    p.add_argument('--topics', nargs='+', help='only these topics (absolute names)')
+    p.add_argument('--start-offset', type=float, default=0.0,
+                   help='seconds into the recording to start at')
+    return p.parse_args(argv)
+
+
+def main(args=None) -> int:
+    argv = list(sys.argv if args is None else args)
+    own = remove_ros_args(argv)[1:]
+    try:
+        parsed = parse(own)
+    except SystemExit as e:
+        return int(e.code or 0)
+    return run_node('replay', lambda: ReplayNode(parsed), __doc__, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

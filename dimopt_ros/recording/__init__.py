@@ -1,0 +1,1 @@
+"""Recording runs to MCAP (rosbag2 conventions) and reading them back."""

@@ -1,0 +1,51 @@
+"""QoS profiles as rosbag2 (Jazzy, metadata version 9) serialises them in MCAP channels."""
+from __future__ import annotations
+
+import yaml
+from rclpy.duration import Infinite
+from rclpy.qos import QoSProfile
+
+INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+
+
+def _duration(d) -> dict:
+    if d == Infinite or d.nanoseconds >= Infinite.nanoseconds or d.nanoseconds == 0:
+        return dict(INFINITE)
+    sec, nsec = divmod(d.nanoseconds, 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def qos_dict(qos: QoSProfile) -> dict:
+    return {'history': qos.history.name.lower(), 'depth': qos.depth,
+            'reliability': qos.reliability.name.lower(),
+            'durability': qos.durability.name.lower(),
+            'deadline': _duration(qos.deadline), 'lifespan': _duration(qos.lifespan),
+            'liveliness': qos.liveliness.name.lower(),
+            'liveliness_lease_duration': _duration(qos.liveliness_lease_duration),
+            'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions)}
+
+
+def qos_yaml(qos: QoSProfile) -> str:
+    """The ``offered_qos_profiles`` string of one publisher with ``qos``."""
+    return yaml.safe_dump([qos_dict(qos)], sort_keys=False)
+
+
+def qos_from_yaml(text: str) -> QoSProfile:
+    """The first profile of an ``offered_qos_profiles`` string (defaults where absent)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+    items = yaml.safe_load(text) or [{}]
+    item = items[0]
+
+    def policy(enum, key, default):
+        value = item.get(key, default)
+        if isinstance(value, int):
+            return enum(value)
+        return enum[str(value).upper()] if str(value).upper() in enum.__members__ else \
+            enum[default.upper()]
+
+    history = policy(HistoryPolicy, 'history', 'keep_last')
+    if history == HistoryPolicy.KEEP_ALL:
+        history = HistoryPolicy.KEEP_LAST
+    return QoSProfile(history=history, depth=max(1, int(item.get('depth', 10) or 10)),
+                      reliability=policy(ReliabilityPolicy, 'reliability', 'reliable'),
+                      durability=policy(DurabilityPolicy, 'durability', 'volatile'))

@@ -1,0 +1,139 @@
+"""The run recorder: one MCAP file per optimisation run, in the rosbag2 conventions.
+
+Profile ``ros2``; schemas ``ros2msg`` with the full definition text; messages ``cdr``
+(serialised by rclpy: the bytes DDS carries); channel metadata ``offered_qos_profiles``
+and ``topic_type_hash``; log times monotonic per channel; zstd-compressed chunks; a
+``rosbag2`` metadata record and the run's own ``dimopt`` metadata records.
+
+The file is flushed after every message, so each completed chunk is on disk (in the
+kernel's hands) as soon as the writer emits it; :meth:`RunRecorder.close` always
+finishes the file (summary, footer) and is safe to call from any thread, more than once.
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from typing import Optional
+
+import yaml
+from mcap.writer import CompressionType, Writer
+from rclpy.qos import QoSProfile
+from rclpy.serialization import serialize_message
+
+from .. import __version__
+from .errors import RecordingError
+from .qos import qos_yaml
+from .schema import message_definition, ros_type_name, type_hash
+
+CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before compression
+
+
+class RunRecorder:
+    """Records messages of one run; use as a context manager or call :meth:`close`."""
+
+    def __init__(self, path: str, run_metadata: dict, chunk_size: int = CHUNK_SIZE) -> None:
+        self.path = path
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        try:
+            self._file = open(path, 'xb')
+        except OSError as e:
+            raise RecordingError(f'cannot record to {path}: {e}') from e
+        self._writer = Writer(self._file, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile='ros2', library=f'dimopt_ros {__version__}')
+        self._lock = threading.Lock()
+        self._schemas: dict = {}
+        self._channels: dict = {}      # topic -> (channel id, type name, qos yaml, hash)
+        self._last: dict = {}          # channel id -> last log time [ns]
+        self._counts: dict = {}
+        self.closed = False
+        self.started_ns = time.time_ns()
+        self._writer.add_metadata('dimopt.run', _strings(run_metadata))
+
+    def _channel(self, topic: str, msg, qos: QoSProfile) -> int:
+        if topic in self._channels:
+            return self._channels[topic][0]
+        name = ros_type_name(type(msg))
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(
+                name=name, encoding='ros2msg',
+                data=message_definition(name).encode('utf-8'))
+        offered, digest = qos_yaml(qos), type_hash(name)
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding='cdr', schema_id=self._schemas[name],
+            metadata={'offered_qos_profiles': offered, 'topic_type_hash': digest})
+        self._channels[topic] = (cid, name, offered, digest)
+        self._counts[cid] = 0
+        return cid
+
+    def record(self, topic: str, msg, qos: QoSProfile, stamp_ns: Optional[int] = None) -> None:
+        """Serialise and write ``msg`` on ``topic`` (absolute topic name)."""
+        data = serialize_message(msg)
+        with self._lock:
+            if self.closed:
+                return
+            cid = self._channel(topic, msg, qos)
+            now = time.time_ns() if stamp_ns is None else stamp_ns
+            now = max(now, self._last.get(cid, -1) + 1)       # monotonic per channel
+            self._last[cid] = now
+            self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
+                                     data=data, sequence=self._counts[cid])
+            self._counts[cid] += 1
+            self._file.flush()     # a completed chunk goes to the kernel at once
+
+    @property
+    def counts(self) -> dict:
+        """Messages written per topic."""
+        with self._lock:
+            return {t: self._counts[c[0]] for t, c in self._channels.items()}
+
+    def close(self, outcome: Optional[dict] = None) -> None:
+        """Finish the file: outcome metadata, rosbag2 metadata, summary and footer."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            try:
+                ended = time.time_ns()
+                self._writer.add_metadata('dimopt.outcome', _strings(
+                    {'finished_ns': ended, **(outcome or {'outcome': 'unknown'})}))
+                self._writer.add_metadata('rosbag2', {
+                    'serialized_metadata': self._rosbag2_metadata(ended),
+                    'ROS_DISTRO': 'jazzy'})
+                self._writer.finish()
+                self._file.flush()
+            finally:
+                self._file.close()
+
+    def _rosbag2_metadata(self, ended: int) -> str:
+        start = min(self._last.values(), default=self.started_ns)
+        topics = [{'topic_metadata': {'name': t, 'type': name, 'serialization_format': 'cdr',
+                                      'offered_qos_profiles': offered,
+                                      'type_description_hash': digest},
+                   'message_count': self._counts[cid]}
+                  for t, (cid, name, offered, digest) in self._channels.items()]
+        info = {'rosbag2_bagfile_information': {
+            'version': 9, 'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': max(0, max(self._last.values(), default=start)
+                                            - self.started_ns)},
+            'starting_time': {'nanoseconds_since_epoch': self.started_ns},
+            'message_count': sum(self._counts.values()),
+            'topics_with_message_count': topics,
+            'compression_format': '', 'compression_mode': '',
+            'relative_file_paths': [os.path.basename(self.path)],
+            'files': [], 'custom_data': {}, 'ros_distro': 'jazzy'}}
+        _ = ended
+        return yaml.safe_dump(info, sort_keys=False)
+
+    def __enter__(self) -> 'RunRecorder':
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close({'outcome': 'failed' if exc_type else 'finished'})
+
+
+def _strings(d: dict) -> dict:
+    """MCAP metadata values are strings: JSON for anything that is not one."""
+    return {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in d.items()}
