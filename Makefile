@@ -13,7 +13,7 @@ MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/p
 ROS_ENV := AMENT_PREFIX_PATH=$(VENV_ABS) CMAKE_PREFIX_PATH=$(VENV_ABS) PATH=$(VENV_ABS)/bin:$$PATH
 GENERATOR := $(if $(shell command -v ninja 2>/dev/null),-G Ninja,)
 
-.PHONY: setup demo test lint bench check-tools clean
+.PHONY: setup demo test lint bench check-tools clean examples
 
 setup: $(STAMPS)/package
 
@@ -67,3 +67,11 @@ bench: setup
 
 clean:
 	rm -rf $(BUILD) $(VENV)
+
+# the example recordings in bags/examples (the README and the tests use them)
+EXAMPLE := $(VENV_ABS)/bin/dimopt run --start 1.5 0 1 --goal 1.5 1 1 --duration 1 --samples 41 \
+    --bag-dir bags/examples --json
+examples: setup
+	rm -f bags/examples/paper_no_gravity.mcap bags/examples/paper_gravity.mcap
+	$(DISCOVERY) $(EXAMPLE) --gravity 0 --run-id paper_no_gravity > build/example0.json
+	$(DISCOVERY) $(EXAMPLE) --gravity 9.81 --run-id paper_gravity > build/example1.json

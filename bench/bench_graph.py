@@ -3,14 +3,17 @@
 1. wall time of one optimisation through the graph (request to result) vs the same
    optimisation in-process (goal: <= 3x), for slsqp and global;
 2. torque-profile round trips per second (candidate out, profile back), one at a time
-   and in batches of 100.
+   and in batches of 100;
+3. the same global run with and without recording (goal: <= 10 % slower), and the
+   recording's bytes per evaluation.
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
 
+import contextlib
 import os
-import signal
 import subprocess
+import tempfile
 import time
 
 os.environ.setdefault('ROS_DOMAIN_ID', '77')
@@ -20,7 +23,7 @@ from dimopt_msgs.msg import (DesignCandidate, OptimizationResult, RunRequest,  #
                              TorqueProfile)
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 
-from dimopt_ros.bringup import executable, ros_args  # noqa: E402
+from dimopt_ros.bringup import executable, ros_args, stop_processes  # noqa: E402
 from dimopt_ros.conversions import candidate_to_msg  # noqa: E402
 from dimopt_ros.core.case import Case  # noqa: E402
 from dimopt_ros.core.evaluate import Material  # noqa: E402
@@ -28,77 +31,101 @@ from dimopt_ros.core.search import SearchSettings  # noqa: E402
 from dimopt_ros.core.trajectory import PathSpec  # noqa: E402
 from dimopt_ros.interfaces import (LATCHED_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES,  # noqa
                                    TOPIC_RESULT, TOPIC_RUN_REQUEST, WORK_QOS)
+from dimopt_ros.recording.reader import is_finished  # noqa: E402
 
 PATH = dict(start=[1.5, 0.0, 1.0], goal=[1.5, 1.0, 1.0], duration=1.0, samples=100)
 
 
-def spin_until(executor, cond, timeout=120.0):
-    deadline = time.monotonic() + timeout
-    while not cond():
-        if time.monotonic() > deadline:
-            raise RuntimeError('benchmark timed out')
-        executor.spin_once(timeout_sec=0.01)
+class Probe:
+    def __init__(self) -> None:
+        self.node = rclpy.create_node('bench_graph')
+        self.ex = SingleThreadedExecutor()
+        self.ex.add_node(self.node)
+        self.results, self.answers = {}, []
+        self.node.create_subscription(OptimizationResult, TOPIC_RESULT,
+                                      lambda m: self.results.setdefault(m.run_id, m),
+                                      LATCHED_QOS)
+        self.node.create_subscription(TorqueProfile, TOPIC_PROFILES, self.answers.append,
+                                      WORK_QOS)
+        self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
+        self.cands = self.node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+
+    def spin_until(self, cond, timeout=120.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > deadline:
+                raise RuntimeError('benchmark timed out')
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def run(self, run_id: str, method: str) -> tuple[float, OptimizationResult]:
+        t0 = time.perf_counter()
+        self.request.publish(RunRequest(run_id=run_id, method=method, gravity=-1.0,
+                                        margin=-1.0))
+        self.spin_until(lambda: run_id in self.results)
+        return time.perf_counter() - t0, self.results[run_id]
 
 
-def main() -> None:
+@contextlib.contextmanager
+def graph(probe: Probe, **optimizer):
     procs = [subprocess.Popen([executable(exe)] + ros_args(name, params),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for exe, name, params in (('trajectory_node', 'trajectory_node', PATH),
-                                       ('dynamics_node', 'dyn', {'stream_joint_states':
-                                                                 False}),
-                                       ('optimizer_node', 'optimizer_node', {}))]
-    rclpy.init()
-    node = rclpy.create_node('bench_graph')
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    results, answers = {}, []
-    node.create_subscription(OptimizationResult, TOPIC_RESULT,
-                             lambda m: results.setdefault(m.run_id, m), LATCHED_QOS)
-    node.create_subscription(TorqueProfile, TOPIC_PROFILES, answers.append, WORK_QOS)
-    request = node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
-    cands = node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+                                       ('dynamics_node', 'dyn', {}),
+                                       ('optimizer_node', 'optimizer_node', optimizer))]
     try:
-        spin_until(ex, lambda: request.get_subscription_count() and
-                   cands.get_subscription_count())
-        spec = PathSpec(tuple(PATH['start']), tuple(PATH['goal']), duration=1.0,
-                        samples=100)
-        print('one optimisation (N = 100), through the graph vs in-process')
-        for method in ('slsqp', 'global'):
-            case = Case(spec, Material(), SearchSettings(method=method))
-            t0 = time.perf_counter()
-            local = case.solve()
-            t_local = time.perf_counter() - t0
-            run_id = f'bench-{method}'
-            t0 = time.perf_counter()
-            request.publish(RunRequest(run_id=run_id, method=method, gravity=-1.0,
-                                       margin=-1.0))
-            spin_until(ex, lambda: run_id in results)
-            t_graph = time.perf_counter() - t0
-            r = results[run_id]
-            print(f'  {method:6s}: in-process {t_local * 1e3:8.1f} ms, graph '
-                  f'{t_graph * 1e3:8.1f} ms, ratio {t_graph / t_local:6.1f}x (goal <= 3x); '
-                  f'{r.evaluations} evaluations, same optimum: '
-                  f'{max(abs(a - b) for a, b in zip(r.links, local.links)) < 1e-6}')
-        mat = Material()
-        for batch in (1, 100):
-            answers.clear()
-            total = 300
-            t0 = time.perf_counter()
-            for start in range(0, total, batch):
-                for cid in range(start, start + batch):
-                    cands.publish(candidate_to_msg('bench', cid, [1.0, 1.0, 0.9], mat))
-                spin_until(ex, lambda: len(answers) >= start + batch)
-            dt = time.perf_counter() - t0
-            print(f'  torque-profile round trips, batches of {batch:3d}: '
-                  f'{total / dt:8.0f} /s')
+        probe.spin_until(lambda: probe.request.get_subscription_count() and
+                         probe.cands.get_subscription_count() >= 2)
+        yield
     finally:
-        ex.shutdown()
-        node.destroy_node()
+        stop_processes(procs)
+
+
+def main() -> None:
+    rclpy.init()
+    probe = Probe()
+    spec = PathSpec(tuple(PATH['start']), tuple(PATH['goal']), duration=1.0, samples=100)
+    bags = tempfile.mkdtemp(prefix='dimopt-bench-')
+    try:
+        with graph(probe, record=False):
+            print('one optimisation (N = 100), through the graph (not recorded) vs in-process')
+            for method in ('slsqp', 'global'):
+                t0 = time.perf_counter()
+                local = Case(spec, Material(), SearchSettings(method=method)).solve()
+                t_local = time.perf_counter() - t0
+                t_graph, r = probe.run(f'bench-{method}', method)
+                same = max(abs(a - b) for a, b in zip(r.links, local.links)) < 1e-6
+                print(f'  {method:6s}: in-process {t_local * 1e3:8.1f} ms, graph '
+                      f'{t_graph * 1e3:8.1f} ms, ratio {t_graph / t_local:6.1f}x '
+                      f'(goal <= 3x); {r.evaluations} evaluations, same optimum: {same}')
+            mat = Material()
+            for batch in (1, 100):
+                probe.answers.clear()
+                total = 300
+                t0 = time.perf_counter()
+                for start in range(0, total, batch):
+                    for cid in range(start, start + batch):
+                        probe.cands.publish(candidate_to_msg('bench', cid, [1.0, 1.0, 0.9],
+                                                             mat))
+                    probe.spin_until(lambda: len(probe.answers) >= start + batch)
+                dt = time.perf_counter() - t0
+                print(f'  torque-profile round trips, batches of {batch:3d}: '
+                      f'{total / dt:8.0f} /s')
+            t_plain = min(probe.run(f'plain-{i}', 'global')[0] for i in range(3))
+        with graph(probe, record=True, bag_dir=bags):
+            runs = [probe.run(f'recorded-{i}', 'global') for i in range(3)]
+            t_rec = min(t for t, _ in runs)
+            path = runs[-1][1].recording
+            probe.spin_until(lambda: is_finished(path))
+            size = os.path.getsize(path)
+        print('\nrecording (global, N = 100, joint-state stream on; best of 3)')
+        print(f'  without {t_plain * 1e3:8.1f} ms, with {t_rec * 1e3:8.1f} ms: '
+              f'{(t_rec / t_plain - 1) * 100:+6.1f} % (goal <= +10 %)')
+        print(f'  {size} bytes for {runs[-1][1].evaluations} evaluations: '
+              f'{size / runs[-1][1].evaluations:8.0f} bytes per evaluation')
+    finally:
+        probe.ex.shutdown()
+        probe.node.destroy_node()
         rclpy.try_shutdown()
-        for p in procs:
-            p.send_signal(signal.SIGINT)
-        for p in procs:
-            p.wait(timeout=10)
 
 
 if __name__ == '__main__':

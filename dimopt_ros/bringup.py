@@ -105,6 +105,12 @@ class Graph:
         stop_processes(self.procs.values())
 
 
+def recording_finished(path: str) -> bool:
+    """True once the MCAP file at ``path`` ends with its footer magic."""
+    from .recording.reader import is_finished
+    return is_finished(path)
+
+
 def run_through_graph(a, run_id: str, log_dir: FsPath, progress) -> dict:
     """Start the graph, request run ``run_id`` once the optimiser listens, wait for its
     result; the processes are stopped whatever happens."""
@@ -143,7 +149,10 @@ def run_through_graph(a, run_id: str, log_dir: FsPath, progress) -> dict:
             request.publish(RunRequest(run_id=run_id, gravity=-1.0, margin=-1.0,
                                        seed=a.seed))
             spin_until(lambda: 'result' in box, 'result')
-        return result_from_msg(box['result'])
+            out = result_from_msg(box['result'])
+            if out['recording']:
+                spin_until(lambda: recording_finished(out['recording']), 'finished recording')
+        return out
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -151,7 +160,7 @@ def run_through_graph(a, run_id: str, log_dir: FsPath, progress) -> dict:
 
 
 def cmd_run(a) -> int:
-    run_id = f'run-{time.strftime("%Y%m%d-%H%M%S")}-{uuid.uuid4().hex[:6]}'
+    run_id = a.run_id or f'run-{time.strftime("%Y%m%d-%H%M%S")}-{uuid.uuid4().hex[:6]}'
     log_dir = FsPath(a.log_dir) / run_id
 
     shown = {'at': 0.0}
@@ -198,4 +207,5 @@ def add_run_parser(sub) -> None:
     r.add_argument('--log-dir', default='log/dimopt_run', help='where the nodes log')
     r.add_argument('--bag-dir', default='bags', help='where the run is recorded (MCAP)')
     r.add_argument('--no-record', action='store_true', help='do not record the run')
+    r.add_argument('--run-id', default='', help='id of the run (and name of its recording)')
     r.set_defaults(func=cmd_run)

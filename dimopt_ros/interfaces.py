@@ -29,3 +29,20 @@ WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_topics() -> dict:
+    """The loop's topics as ``key: (message class, topic, QoS)``, what the optimiser
+    records."""
+    from dimopt_msgs.msg import (CartesianPath, DesignCandidate, OptimizationResult,
+                                 OptimizationStatus, TorqueProfile)
+    from sensor_msgs.msg import JointState
+    return {'path': (CartesianPath, TOPIC_PATH, LATCHED_QOS),
+            'candidates': (DesignCandidate, TOPIC_CANDIDATES, WORK_QOS),
+            'profiles': (TorqueProfile, TOPIC_PROFILES, WORK_QOS),
+            'joint_states': (JointState, TOPIC_JOINT_STATES, STREAM_QOS),
+            'status': (OptimizationStatus, TOPIC_STATUS, STREAM_QOS),
+            'result': (OptimizationResult, TOPIC_RESULT, LATCHED_QOS)}
+
+
+LOOP_TOPICS = loop_topics()

@@ -1,10 +1,16 @@
 """One optimisation run of the optimiser node: the search, its evaluator over the graph,
 its status and result, and its recording. ROS-aware but not a node: the node hands it
-publish functions and forwards what its subscriptions receive."""
+publish functions and forwards every message its raw subscriptions take from DDS.
+
+The recording holds the loop's messages as DDS delivered them (the node subscribes, raw,
+to the topics it publishes too), filtered to this run: path, candidates, torque profiles,
+joint states (``frame_id`` = ``<run id>/<candidate id>``), status and result.
+"""
 from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from typing import Callable, Optional
 
@@ -14,7 +20,6 @@ from .core.errors import DimoptError
 from .core.evaluate import Material
 from .core.search import Problem, SearchSettings, optimize
 from .graph_evaluator import GraphEvaluator
-from .interfaces import LATCHED_QOS, STREAM_QOS, WORK_QOS
 from .recording.writer import RunRecorder
 
 SEARCH = ('method', 'objective', 'margin', 'a1', 'optimize_a1', 'seed')
@@ -22,7 +27,7 @@ MATERIAL = ('mass_per_length', 'radius', 'gravity', 'elbow')
 
 
 class RunSession:
-    """``run()`` is called in a worker thread; the ``on_*`` methods from the executor."""
+    """``run()`` is called in a worker thread; ``on_message`` from the executor."""
 
     def __init__(self, run_id: str, settings: dict, topics: dict, publish: dict,
                  evaluators: Callable[[], list], timeout: float, retries: int,
@@ -33,6 +38,8 @@ class RunSession:
         self.started = time.time()
         self.evaluator: Optional[GraphEvaluator] = None
         self.recorder: Optional[RunRecorder] = None
+        self._result_heard = threading.Event()
+        self._outcome: Optional[dict] = None      # set once the result is out
         self.path = os.path.join(bag_dir, f'{run_id}.mcap') if bag_dir else ''
         if self.path:
             self.recorder = RunRecorder(self.path, {
@@ -40,64 +47,62 @@ class RunSession:
                 'package_version': __version__, 'started_ns': time.time_ns(),
                 'outcome': 'running'})
 
-    def _record(self, key: str, msg, qos) -> None:
-        if self.recorder is not None:
-            self.recorder.record(self.topics[key], msg, qos)
+    def _ours(self, key: str, msg) -> bool:
+        if key == 'joint_states':
+            return msg.header.frame_id.startswith(f'{self.run_id}/')
+        return getattr(msg, 'run_id', None) == self.run_id   # the path: see run()
 
-    def _send(self, key: str, msg, qos) -> None:
-        self.publish[key](msg)
-        self._record(key, msg, qos)
-
-    # -- from the executor ----------------------------------------------------------
-    def on_profile(self, msg) -> None:
-        self._record('profiles', msg, WORK_QOS)
-        if self.evaluator is not None:
+    def on_message(self, key: str, spec, data: bytes, msg) -> None:
+        """A message of topic ``key`` (``spec`` = (class, topic, qos)) as DDS gave it."""
+        if key == 'profiles' and self.evaluator is not None:
             self.evaluator.on_profile(msg)
-
-    def on_joint_state(self, msg) -> None:
-        self._record('joint_states', msg, STREAM_QOS)
+        if self.recorder is not None and self._ours(key, msg):
+            self.recorder.record_raw(self.topics[key], spec[0], data, spec[2])
+            if key == 'result':
+                self._result_heard.set()
 
     def cancel(self, why: str) -> None:
         """Stop the run (e.g. the node is shutting down); the recording is finished."""
         if self.evaluator is not None:
             self.evaluator.cancel()
         if self.recorder is not None:
-            self.recorder.close({'outcome': 'interrupted', 'message': why})
+            self.recorder.close(self._outcome or {'outcome': 'interrupted', 'message': why})
 
     # -- the worker -----------------------------------------------------------------
-    def _drain_joint_states(self, quiet: float = 0.1, limit: float = 2.0) -> None:
-        """Let the joint-state stream of the last answers arrive: wait until no sample
-        came for ``quiet`` seconds (at most ``limit``)."""
-        topic = self.topics['joint_states']
-        deadline = time.monotonic() + limit
-        last = self.recorder.counts.get(topic, 0)
-        while time.monotonic() < deadline:
-            time.sleep(quiet)
-            now = self.recorder.counts.get(topic, 0)
-            if now == last:
-                return
-            last = now
-
     def _status(self, state: str, problem: Optional[Problem], message: str = '') -> None:
         best = problem.best() if problem is not None else None
-        self._send('status', status_to_msg(
+        self.publish['status'](status_to_msg(
             self.run_id, state, problem.batches if problem else 0,
             problem.evaluations if problem else 0, best.links if best else None,
-            best.objective if best else 0.0, message), STREAM_QOS)
+            best.objective if best else 0.0, message))
 
-    def run(self, path_msg) -> None:
+    def _drain(self, quiet: float = 0.1, limit: float = 5.0) -> None:
+        """Until our result came back through DDS and no message arrived for ``quiet``
+        seconds (the joint-state stream of the last answers), at most ``limit``."""
+        deadline = time.monotonic() + limit
+        last = -1
+        while time.monotonic() < deadline:
+            now = sum(self.recorder.counts.values())
+            if now == last and self._result_heard.is_set():
+                return
+            last = now
+            time.sleep(quiet)
+
+    def run(self, path_msg, path_spec, path_raw: bytes) -> None:
+        """The run on ``path_msg`` (recorded once, as the bytes ``path_raw``)."""
         s, result, problem, message = self.settings, None, None, ''
         try:
             material = Material(**{k: s[k] for k in MATERIAL})
             search = SearchSettings(**{k: s[k] for k in SEARCH})
             if path_msg is None:
                 raise DimoptError('no path received on dimopt/path within path_timeout')
-            self._record('path', path_msg, LATCHED_QOS)
+            if self.recorder is not None:
+                self.recorder.record_raw(self.topics['path'], path_spec[0], path_raw,
+                                         path_spec[2])
             path = path_from_msg(path_msg)
             self.evaluator = GraphEvaluator(
-                self.run_id, path_msg.path_id, material,
-                lambda m: self._send('candidates', m, WORK_QOS), self.evaluators,
-                self.timeout, self.retries)
+                self.run_id, path_msg.path_id, material, self.publish['candidates'],
+                self.evaluators, self.timeout, self.retries)
             problem = Problem(path, material, search, self.evaluator,
                               lambda pr: self._status('running', pr))
             self.log.info(f'run {self.run_id}: {search.method} on path {path_msg.path_id}')
@@ -109,19 +114,18 @@ class RunSession:
         counts = dict(self.evaluator.counts) if self.evaluator else {}
         state = 'succeeded' if result is not None else 'failed'
         self._status(state, problem, message)
-        result_msg = result_to_msg(
+        self._outcome = {
+            'outcome': state, 'message': message,
+            'evaluations': problem.evaluations if problem else 0,
+            'links': list(result.links) if result else None,
+            'objective': result.objective if result else None,
+            'evaluations_per_node': counts,
+            'ignored_profiles': dict(self.evaluator.ignored) if self.evaluator else {}}
+        self.publish['result'](result_to_msg(
             self.run_id, result, message, counts,
             json.dumps(result.settings if result else s), self.started, time.time(),
-            self.path, result.history if result is not None else ())
-        if self.recorder is not None:     # finished on disk before anyone hears the end
-            self._record('result', result_msg, LATCHED_QOS)
-            self._drain_joint_states()
-            self.recorder.close({
-                'outcome': state, 'message': message,
-                'evaluations': problem.evaluations if problem else 0,
-                'links': list(result.links) if result else None,
-                'objective': result.objective if result else None,
-                'evaluations_per_node': counts,
-                'ignored_profiles': dict(self.evaluator.ignored) if self.evaluator else {}})
-        self.publish['result'](result_msg)
+            self.path, result.history if result is not None else ()))
+        if self.recorder is not None:
+            self._drain()
+            self.recorder.close(self._outcome)
         self.log.info(f'run {self.run_id} {state}: {message}')

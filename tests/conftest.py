@@ -44,6 +44,8 @@ class Procs:
         self.procs: dict = {}
 
     def start(self, exe: str, name: str, **params) -> subprocess.Popen:
+        if exe == 'optimizer_node':          # recordings go to the test's folder
+            params.setdefault('bag_dir', str(self.tmp / 'bags'))
         log = open(self.tmp / f'{name}.log', 'w')
         p = subprocess.Popen([executable(exe), '--ros-args', '-r', f'__node:={name}']
                              + ros_params(params), stdout=log, stderr=subprocess.STDOUT,
@@ -109,3 +111,50 @@ def run_cli(*args, check=True, timeout=600):
     if check and res.returncode != 0:
         raise AssertionError(f'dimopt {args} exited {res.returncode}: {res.stderr}')
     return res
+
+
+class Loop:
+    """A test's view of the loop: requests runs and collects status and results."""
+
+    def __init__(self, ros) -> None:
+        from dimopt_msgs.msg import OptimizationResult, OptimizationStatus, RunRequest
+
+        from dimopt_ros.interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_RESULT,
+                                           TOPIC_RUN_REQUEST, TOPIC_STATUS)
+        self.RunRequest = RunRequest
+        self.ros = ros
+        self.node = ros.node('loop_probe')
+        self.status, self.results = [], []
+        self.node.create_subscription(OptimizationStatus, TOPIC_STATUS, self.status.append,
+                                      STREAM_QOS)
+        self.node.create_subscription(OptimizationResult, TOPIC_RESULT, self.results.append,
+                                      LATCHED_QOS)
+        self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
+
+    def start(self, run_id: str, **fields) -> None:
+        self.ros.spin_until(lambda: self.request.get_subscription_count() > 0,
+                            what='optimizer_node to listen')
+        self.request.publish(self.RunRequest(run_id=run_id, gravity=-1.0, margin=-1.0,
+                                             **fields))
+
+    def result(self, run_id: str, timeout: float = 120.0) -> dict:
+        from dimopt_ros.conversions import result_from_msg
+        self.ros.spin_until(lambda: any(r.run_id == run_id for r in self.results),
+                            timeout=timeout, what=f'the result of {run_id}')
+        return result_from_msg(next(r for r in self.results if r.run_id == run_id))
+
+    def recording(self, run_id: str) -> str:
+        """The recording of a finished run, once its file is closed."""
+        from dimopt_ros.recording.reader import is_finished
+        path = self.result(run_id)['recording']
+        self.ros.spin_until(lambda: is_finished(path), what=f'{path} to be finished')
+        return path
+
+    def evaluations(self, run_id: str) -> int:
+        return max([s.evaluations for s in self.status if s.run_id == run_id], default=0)
+
+
+def start_path(procs, samples: int = 101, **params):
+    """A trajectory_node publishing the paper-like case (a 1 m circumferential path)."""
+    procs.start('trajectory_node', 'trajectory_node', start=[1.5, 0.0, 1.0],
+                goal=[1.5, 1.0, 1.0], duration=1.0, samples=samples, **params)

@@ -7,28 +7,27 @@ import signal
 
 import numpy as np
 import pytest
-from dimopt_msgs.msg import (CartesianPath, DesignCandidate, OptimizationResult,
-                             OptimizationStatus, RunRequest, TorqueProfile)
+from dimopt_msgs.msg import CartesianPath, DesignCandidate, TorqueProfile
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as NavPath
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from conftest import run_cli
-from dimopt_ros.conversions import candidate_to_msg, path_to_msg, result_from_msg
+from conftest import Loop, run_cli, start_path
+from dimopt_ros.conversions import candidate_to_msg, path_to_msg
 from dimopt_ros.core.case import Case
 from dimopt_ros.core.evaluate import Material
 from dimopt_ros.core.search import SearchSettings
 from dimopt_ros.core.trajectory import PathSpec, make_path
-from dimopt_ros.interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PATH,
-                                   TOPIC_PATH_INPUT, TOPIC_PROFILES, TOPIC_RESULT,
-                                   TOPIC_RUN_REQUEST, TOPIC_STATUS, WORK_QOS)
+from dimopt_ros.interfaces import (LATCHED_QOS, TOPIC_CANDIDATES, TOPIC_PATH,
+                                   TOPIC_PATH_INPUT, TOPIC_PROFILES, WORK_QOS)
 
 CASE = ['--start', 1.5, 0, 1, '--goal', 1.5, 1, 1, '--duration', 1.0, '--samples', 101]
 
 
-def test_run_through_the_graph_equals_in_process():
-    graph = json.loads(run_cli('run', *CASE, '--gravity', 9.81, '--json').stdout)
+def test_run_through_the_graph_equals_in_process(tmp_path):
+    graph = json.loads(run_cli('run', *CASE, '--gravity', 9.81, '--json', '--bag-dir',
+                               tmp_path, '--log-dir', tmp_path).stdout)
     local = json.loads(run_cli('optimize', *CASE, '--gravity', 9.81, '--json').stdout)
     assert graph['success'], graph['message']
     np.testing.assert_allclose(graph['links'], local['links'], rtol=0, atol=1e-6)
@@ -37,38 +36,6 @@ def test_run_through_the_graph_equals_in_process():
     assert sum(graph['evaluations_per_node'].values()) >= graph['evaluations'] - 1
     for key in local:
         assert key in graph, key
-
-
-class Loop:
-    """A test's view of the loop: requests runs and collects status and results."""
-
-    def __init__(self, ros) -> None:
-        self.ros = ros
-        self.node = ros.node('loop_probe')
-        self.status, self.results = [], []
-        self.node.create_subscription(OptimizationStatus, TOPIC_STATUS, self.status.append,
-                                      STREAM_QOS)
-        self.node.create_subscription(OptimizationResult, TOPIC_RESULT, self.results.append,
-                                      LATCHED_QOS)
-        self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
-
-    def start(self, run_id: str, **fields) -> None:
-        self.ros.spin_until(lambda: self.request.get_subscription_count() > 0,
-                            what='optimizer_node to listen')
-        self.request.publish(RunRequest(run_id=run_id, gravity=-1.0, margin=-1.0, **fields))
-
-    def result(self, run_id: str, timeout: float = 120.0) -> dict:
-        self.ros.spin_until(lambda: any(r.run_id == run_id for r in self.results),
-                            timeout=timeout, what=f'the result of {run_id}')
-        return result_from_msg(next(r for r in self.results if r.run_id == run_id))
-
-    def evaluations(self, run_id: str) -> int:
-        return max([s.evaluations for s in self.status if s.run_id == run_id], default=0)
-
-
-def start_path(procs, **params):
-    procs.start('trajectory_node', 'trajectory_node', start=[1.5, 0.0, 1.0],
-                goal=[1.5, 1.0, 1.0], duration=1.0, samples=101, **params)
 
 
 def test_two_dynamics_nodes_share_the_work_and_one_may_die(procs, ros):

@@ -9,6 +9,7 @@ run is written to ``<bag_dir>/<run id>.mcap`` (every message of the loop).
 """
 from __future__ import annotations
 
+import queue
 import sys
 import threading
 import time
@@ -16,15 +17,12 @@ import uuid
 from collections import Counter
 from typing import Optional
 
-from dimopt_msgs.msg import (CartesianPath, DesignCandidate, OptimizationResult,
-                             OptimizationStatus, RunRequest, TorqueProfile)
+from dimopt_msgs.msg import CartesianPath, RunRequest
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from rclpy.serialization import deserialize_message
 
 from ..core.errors import DimoptError
-from ..interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_JOINT_STATES,
-                          TOPIC_PATH, TOPIC_PROFILES, TOPIC_RESULT, TOPIC_RUN_REQUEST,
-                          TOPIC_STATUS, WORK_QOS)
+from ..interfaces import LOOP_TOPICS as TOPICS, TOPIC_PATH, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..run_session import MATERIAL, SEARCH, RunSession
 from .runner import run_node
@@ -55,41 +53,35 @@ class OptimizerNode(Node):
         for name, default, text, lo, hi in PARAMETERS:
             declare(self, name, default, text, lo, hi)
         self.path_msg: Optional[CartesianPath] = None
+        self.path_raw = b''
         self.path_ready = threading.Event()
         self.session: Optional[RunSession] = None
         self.ignored: Counter = Counter()
-        self._worker: Optional[threading.Thread] = None
-        pubs = {'candidates': (DesignCandidate, TOPIC_CANDIDATES, WORK_QOS),
-                'status': (OptimizationStatus, TOPIC_STATUS, STREAM_QOS),
-                'result': (OptimizationResult, TOPIC_RESULT, LATCHED_QOS)}
-        self._pubs = {k: self.create_publisher(*v) for k, v in pubs.items()}
-        self.topics = {k: self.resolve_topic_name(t) for k, t in (
-            ('candidates', TOPIC_CANDIDATES), ('status', TOPIC_STATUS),
-            ('result', TOPIC_RESULT), ('path', TOPIC_PATH), ('profiles', TOPIC_PROFILES),
-            ('joint_states', TOPIC_JOINT_STATES))}
-        self.create_subscription(CartesianPath, TOPIC_PATH, self._on_path, LATCHED_QOS)
-        self._profiles = self.create_subscription(TorqueProfile, TOPIC_PROFILES,
-                                                  self._on_profile, WORK_QOS)
-        self._states = self.create_subscription(
-            JointState, TOPIC_JOINT_STATES, self._on_joint_state, STREAM_QOS) \
-            if self.get_parameter('record').value else None
+        self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
+        threading.Thread(target=self._work, daemon=True).start()
+        self._pubs = {k: self.create_publisher(*TOPICS[k])
+                      for k in ('candidates', 'status', 'result')}
+        self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
+        recording = self.get_parameter('record').value
+        self._subs = {k: self.create_subscription(
+            cls, topic, lambda data, k=k: self._on_raw(k, data), qos, raw=True)
+            for k, (cls, topic, qos) in TOPICS.items()
+            if recording or k in ('path', 'profiles')}
         self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
         if self.get_parameter('autostart').value:
             self.start_run(self.get_parameter('run_id').value)
 
-    def _on_path(self, msg: CartesianPath) -> None:
-        self.path_msg = msg
-        self.path_ready.set()
-
-    def _on_profile(self, msg: TorqueProfile) -> None:
-        if self.session is None:
+    def _on_raw(self, key: str, data: bytes) -> None:
+        """Every subscription is raw: the bytes are recorded as DDS delivered them."""
+        msg = deserialize_message(data, TOPICS[key][0])
+        if key == 'path':
+            self.path_msg, self.path_raw = msg, data
+            self.path_ready.set()
+        session = self.session
+        if session is not None:
+            session.on_message(key, TOPICS[key], data, msg)
+        elif key == 'profiles':
             self.ignored['no run'] += 1
-        else:
-            self.session.on_profile(msg)
-
-    def _on_joint_state(self, msg: JointState) -> None:
-        if self.session is not None:
-            self.session.on_joint_state(msg)
 
     def _on_request(self, msg: RunRequest) -> None:
         over = {k: v for k, v in (('method', msg.method), ('objective', msg.objective_name),
@@ -100,21 +92,29 @@ class OptimizerNode(Node):
             over['a1'] = msg.a1
         over['seed'] = msg.seed
         if not self.start_run(msg.run_id, over):
-            self.get_logger().warning(f'run request {msg.run_id!r} refused: a run is active')
+            self.get_logger().warning(f'run request {msg.run_id!r} refused: 100 queued')
 
     def start_run(self, run_id: str = '', overrides: Optional[dict] = None) -> bool:
-        if self._worker is not None and self._worker.is_alive():
-            return False
+        """Queue a run (runs go one after another); False if the queue is full."""
         run_id = run_id or f'run-{time.strftime("%Y%m%d-%H%M%S")}-{uuid.uuid4().hex[:6]}'
-        settings = {**values(self, SEARCH + MATERIAL), **(overrides or {})}
-        self._worker = threading.Thread(target=self._run, args=(run_id, settings),
-                                        daemon=True)
-        self._worker.start()
+        try:
+            self._queue.put_nowait((run_id, {**values(self, SEARCH + MATERIAL),
+                                             **(overrides or {})}))
+        except queue.Full:
+            return False
         return True
 
+    def _work(self) -> None:
+        while True:
+            self._run(*self._queue.get())
+
     def _evaluators(self) -> list:
-        return [f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in
-                self.get_subscriptions_info_by_topic(self.topics['candidates'])]
+        """Dynamics nodes: those that listen to candidates and publish torque profiles
+        (a mere listener, such as a recorder or a bridge, is not one)."""
+        def names(infos):
+            return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
+        return sorted(names(self.get_subscriptions_info_by_topic(self.topics['candidates']))
+                      & names(self.get_publishers_info_by_topic(self.topics['profiles'])))
 
     def _run(self, run_id: str, settings: dict) -> None:
         p = self.get_parameter
@@ -130,16 +130,15 @@ class OptimizerNode(Node):
         if not self.path_ready.wait(p('path_timeout').value):
             self.get_logger().warning(f'no path on {TOPIC_PATH} yet')
         self._wait_for_graph(p('timeout').value)
-        session.run(self.path_msg)
+        session.run(self.path_msg, TOPICS['path'], self.path_raw)
         self.session = None
 
     def _wait_for_graph(self, timeout: float) -> None:
         """Until a dynamics node listens and answers can reach us (or ``timeout``)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self._pubs['candidates'].get_subscription_count() > 0 and \
-                    self._profiles.get_publisher_count() > 0 and \
-                    (self._states is None or self._states.get_publisher_count() > 0):
+            if self._evaluators() and all(
+                    sub.get_publisher_count() > 0 for sub in self._subs.values()):
                 return
             time.sleep(0.05)   # polling the graph; no event exists for matching
 

@@ -1,12 +1,14 @@
 """replay: republish a recorded run with its original timing.
 
     ros2 run dimopt_ros replay FILE.mcap [--rate R] [--loop] [--topics T [T ...]]
-                                          [--start-offset S]
+                                          [--start-offset S] [--wait-for-subscribers]
 
 Every recorded topic (or those named) is published again with the QoS it was recorded
 with, the CDR bytes unchanged, at the recorded log times divided by ``--rate`` and
 starting ``--start-offset`` seconds into the recording. Ends after the last message
-unless ``--loop``. A missing, truncated or corrupt file is one clear error line, exit 2.
+unless ``--loop``. With ``--wait-for-subscribers`` it starts once every replayed topic
+has a subscriber (as a test or a pipeline that must not miss the first message wants).
+A missing, truncated or corrupt file is one clear error line, exit 2.
 """
 from __future__ import annotations
 
@@ -58,6 +60,10 @@ class ReplayNode(Node):
         if not msgs:
             self.done.set()
             return
+        while self.args.wait_for_subscribers and not all(
+                p.get_subscription_count() for p in self.pubs.values()):
+            if self.done.wait(0.05):
+                return
         t0 = msgs[0].log_time + int(self.args.start_offset * 1e9)
         msgs = [m for m in msgs if m.log_time >= t0]
         while not self.done.is_set():
@@ -88,6 +94,8 @@ def parse(argv):
     p.add_argument('--topics', nargs='+', help='only these topics (absolute names)')
     p.add_argument('--start-offset', type=float, default=0.0,
                    help='seconds into the recording to start at')
+    p.add_argument('--wait-for-subscribers', action='store_true',
+                   help='start once every replayed topic has a subscriber')
     return p.parse_args(argv)
 
 

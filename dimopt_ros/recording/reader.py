@@ -11,7 +11,6 @@ import json
 import os
 from dataclasses import dataclass, field
 
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
@@ -50,6 +49,22 @@ class Bag:
         return out
 
 
+MAGIC = b'\x89MCAP0\r\n'
+
+
+def is_finished(path: str) -> bool:
+    """True if ``path`` is an MCAP file that ends with its closing magic (a finished
+    recording); no other check."""
+    try:
+        with open(path, 'rb') as f:
+            if f.read(8) != MAGIC:
+                return False
+            f.seek(-8, os.SEEK_END)
+            return f.read(8) == MAGIC and f.tell() > 16
+    except OSError:
+        return False
+
+
 def read_bag(path: str, decode: bool = True) -> Bag:
     """Read a whole MCAP file; raise BagError if it is not a complete, valid one."""
     if not os.path.isfile(path):
@@ -76,8 +91,7 @@ def read_bag(path: str, decode: bool = True) -> Bag:
                                                message.data, None))
     except BagError:
         raise
-    except (McapError, ValueError, KeyError, EOFError, OSError, RuntimeError,
-            AssertionError, IndexError, TypeError) as e:
+    except Exception as e:      # any failure to parse an untrusted file is a bad file
         raise BagError(f'{path}: not a readable MCAP file ({type(e).__name__}: {e}); if '
                        f'the recording was cut short, try: dimopt recover {path} '
                        f'OUT.mcap') from None
@@ -106,7 +120,7 @@ def recover(src: str, dst: str) -> dict:
                 record = next(records)
             except StopIteration:
                 break
-            except (McapError, ValueError, EOFError, KeyError, RuntimeError) as e:
+            except Exception as e:      # the first damaged byte ends the recovery
                 kept['stopped_at'] = f'{type(e).__name__}: {e}'
                 break
             if not started:

@@ -1,7 +1,10 @@
 """The run recorder: one MCAP file per optimisation run, in the rosbag2 conventions.
 
-Profile ``ros2``; schemas ``ros2msg`` with the full definition text; messages ``cdr``
-(serialised by rclpy: the bytes DDS carries); channel metadata ``offered_qos_profiles``
+Profile ``ros2``; schemas ``ros2msg`` with the full definition text; messages ``cdr``:
+the bytes as a raw rclpy subscription took them from DDS (:meth:`RunRecorder.record_raw`),
+or as rclpy serialises a message (:meth:`RunRecorder.record`; rmw_fastrtps may pad that
+buffer past the CDR end, which strict readers such as rosbags refuse, so the optimiser
+records what it hears on the wire); channel metadata ``offered_qos_profiles``
 and ``topic_type_hash``; log times monotonic per channel; zstd-compressed chunks; a
 ``rosbag2`` metadata record and the run's own ``dimopt`` metadata records.
 
@@ -52,10 +55,10 @@ class RunRecorder:
         self.started_ns = time.time_ns()
         self._writer.add_metadata('dimopt.run', _strings(run_metadata))
 
-    def _channel(self, topic: str, msg, qos: QoSProfile) -> int:
+    def _channel(self, topic: str, msg_class, qos: QoSProfile) -> int:
         if topic in self._channels:
             return self._channels[topic][0]
-        name = ros_type_name(type(msg))
+        name = ros_type_name(msg_class)
         if name not in self._schemas:
             self._schemas[name] = self._writer.register_schema(
                 name=name, encoding='ros2msg',
@@ -70,11 +73,15 @@ class RunRecorder:
 
     def record(self, topic: str, msg, qos: QoSProfile, stamp_ns: Optional[int] = None) -> None:
         """Serialise and write ``msg`` on ``topic`` (absolute topic name)."""
-        data = serialize_message(msg)
+        self.record_raw(topic, type(msg), serialize_message(msg), qos, stamp_ns)
+
+    def record_raw(self, topic: str, msg_class, data: bytes, qos: QoSProfile,
+                   stamp_ns: Optional[int] = None) -> None:
+        """Write CDR bytes ``data`` of a ``msg_class`` message on ``topic``."""
         with self._lock:
             if self.closed:
                 return
-            cid = self._channel(topic, msg, qos)
+            cid = self._channel(topic, msg_class, qos)
             now = time.time_ns() if stamp_ns is None else stamp_ns
             now = max(now, self._last.get(cid, -1) + 1)       # monotonic per channel
             self._last[cid] = now

@@ -1,0 +1,280 @@
+"""Recorded runs: rosbag2 conventions, an independent reader (rosbags, types from the
+file's schema text only), SIGTERM / SIGKILL mid-run, replay, inspect and recover."""
+from __future__ import annotations
+
+import glob
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from dimopt_msgs.msg import DesignCandidate, OptimizationStatus, TorqueProfile
+from mcap.reader import make_reader
+from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from conftest import ROOT, WAIT, Loop, executable, run_cli, start_path
+from dimopt_ros.interfaces import (STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES,
+                                   TOPIC_STATUS, WORK_QOS)
+from dimopt_ros.recording.reader import read_bag
+from dimopt_ros.recording.writer import RunRecorder
+
+
+def rosbags_read(path):
+    """Every message of ``path`` decoded by rosbags with types registered from the schema
+    text in the file only: [(topic, msgtype, log_time, object)]."""
+    reader = McapReader(Path(path))
+    reader.open()
+    store = get_typestore(Stores.EMPTY)
+    for c in reader.connections:
+        store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+    out = [(c.topic, c.msgtype, t, store.deserialize_cdr(raw, c.msgtype))
+           for c, t, raw in reader.messages(reader.connections)]
+    connections = list(reader.connections)
+    reader.close()
+    return out, connections
+
+
+def same(ros_msg, obj) -> bool:
+    """Field-for-field equality of an rclpy message and a rosbags object."""
+    for name in ros_msg.get_fields_and_field_types():
+        a, b = getattr(ros_msg, name), getattr(obj, name)
+        if hasattr(a, 'get_fields_and_field_types'):
+            if not same(a, b):
+                return False
+        elif isinstance(a, (list, tuple)) and a and hasattr(a[0], 'get_fields_and_field_types'):
+            if len(a) != len(b) or not all(same(x, y) for x, y in zip(a, b)):
+                return False
+        elif isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, np.ndarray):
+            if not np.array_equal(np.asarray(a), np.asarray(b)):
+                return False
+        elif a != b:
+            return False
+    return True
+
+
+@pytest.fixture
+def recorded(procs, ros, tmp_path):
+    """A run recorded through the graph, with what a probe received live."""
+    start_path(procs, samples=41)
+    procs.start('dynamics_node', 'dyn')
+    procs.start('optimizer_node', 'optimizer_node', method='slsqp', gravity=9.81)
+    loop = Loop(ros)
+    live = {'candidates': [], 'profiles': [], 'status': []}
+    subs = [loop.node.create_subscription(DesignCandidate, TOPIC_CANDIDATES,
+                                          live['candidates'].append, WORK_QOS),
+            loop.node.create_subscription(TorqueProfile, TOPIC_PROFILES,
+                                          live['profiles'].append, WORK_QOS)]
+    ros.spin_until(lambda: all(s.get_publisher_count() > 0 for s in subs),
+                   what='the probe to hear optimizer_node and dyn')
+    hashes = {t: loop.node.get_publishers_info_by_topic(t)
+              for t in ('/dimopt/torque_profiles', '/dimopt/path')}
+    loop.start('rec')
+    out = loop.result('rec')
+    assert out['success'], out['message']
+    assert loop.recording('rec') == out['recording']
+    ros.spin_until(lambda: len(live['profiles']) >= out['evaluations'], what='profiles')
+    return out, live, loop, hashes
+
+
+def test_recording_reads_back_with_an_independent_reader(recorded):
+    out, live, loop, _ = recorded
+    path = out['recording']
+    assert os.path.exists(path)
+    messages, connections = rosbags_read(path)
+    by_topic = {}
+    for topic, _, _, obj in messages:
+        by_topic.setdefault(topic, []).append(obj)
+    n = out['evaluations']
+    assert len(by_topic['/dimopt/candidates']) == n
+    assert len(by_topic['/dimopt/torque_profiles']) == n
+    assert len(by_topic['/dimopt/path']) == 1 and len(by_topic['/dimopt/result']) == 1
+    assert len(by_topic['/dimopt/status']) >= n
+    feasible = [p for p in live['profiles'] if p.feasible]
+    assert len(by_topic['/dimopt/joint_states']) == sum(len(p.times) for p in feasible)
+    rec_c = {c.candidate_id: c for c in by_topic['/dimopt/candidates']}
+    for c in live['candidates']:
+        assert same(c, rec_c[c.candidate_id])
+    rec_p = {p.candidate_id: p for p in by_topic['/dimopt/torque_profiles']}
+    for p in live['profiles']:
+        assert same(p, rec_p[p.candidate_id])
+    live_results = [r for r in loop.results if r.run_id == 'rec']
+    assert same(live_results[0], by_topic['/dimopt/result'][0])
+    assert list(by_topic['/dimopt/result'][0].links) == out['links']
+    assert {c.topic for c in connections} >= {'/dimopt/path', '/dimopt/candidates'}
+
+
+def test_recording_follows_the_rosbag2_conventions(recorded):
+    out, _, _, endpoints = recorded
+    with open(out['recording'], 'rb') as f:
+        reader = make_reader(f)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        schemas = summary.schemas
+        for channel in summary.channels.values():
+            schema = schemas[channel.schema_id]
+            assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+            assert set(channel.metadata) >= {'offered_qos_profiles', 'topic_type_hash'}
+            assert yaml.safe_load(channel.metadata['offered_qos_profiles'])[0]['reliability'] \
+                == 'reliable'
+            assert schema.name.count('/') == 2 and '/msg/' in schema.name
+        text = next(s for s in schemas.values()
+                    if s.name == 'dimopt_msgs/msg/TorqueProfile').data.decode()
+        assert text.startswith('# The joint motion')
+        assert f'\n{"=" * 80}\nMSG: std_msgs/Header\n' in text
+        assert text.count('MSG: builtin_interfaces/Time') == 1
+        assert summary.chunk_indexes and all(c.compression == 'zstd'
+                                             for c in summary.chunk_indexes)
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        info = yaml.safe_load(metadata['rosbag2']['serialized_metadata'])
+        bag = info['rosbag2_bagfile_information']
+        assert bag['version'] == 9 and bag['storage_identifier'] == 'mcap'
+        assert bag['message_count'] == sum(summary.statistics.channel_message_counts.values())
+        assert metadata['dimopt.run']['run_id'] == 'rec'
+        assert json.loads(metadata['dimopt.run']['settings'])['method'] == 'slsqp'
+        assert metadata['dimopt.outcome']['outcome'] == 'succeeded'
+        last = {}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            assert message.log_time > last.get(channel.id, -1)
+            last[channel.id] = message.log_time
+    for topic, infos in endpoints.items():   # the type hash DDS announces is the recorded one
+        channel = next(c for c in summary.channels.values() if c.topic == topic)
+        h = infos[0].topic_type_hash
+        assert channel.metadata['topic_type_hash'] == f'RIHS0{h.version}_{h.value.hex()}'
+
+
+def _kill_mid_run(procs, ros, sig):
+    start_path(procs, samples=101)
+    procs.start('dynamics_node', 'dyn')
+    victim = procs.start('optimizer_node', 'optimizer_node', method='dfp')
+    loop = Loop(ros)
+    loop.start('killed')
+    ros.spin_until(lambda: loop.evaluations('killed') >= 60, what='60 evaluations')
+    victim.send_signal(sig)
+    victim.wait(timeout=WAIT)
+    files = glob.glob(str(procs.tmp / 'bags' / 'killed.mcap'))
+    assert files
+    return files[0], loop.evaluations('killed')
+
+
+def test_sigterm_mid_run_leaves_a_complete_file(procs, ros):
+    path, seen = _kill_mid_run(procs, ros, signal.SIGTERM)
+    bag = read_bag(path)
+    meta = bag.run_metadata()
+    assert meta['outcome'] == 'interrupted'
+    assert len(bag.on('/dimopt/candidates')) >= seen
+    messages, _ = rosbags_read(path)
+    assert len(messages) == len(bag.messages)
+
+
+def test_sigkill_mid_run_leaves_recoverable_chunks(procs, ros, tmp_path):
+    path, seen = _kill_mid_run(procs, ros, signal.SIGKILL)
+    res = run_cli('inspect', path, check=False)
+    assert res.returncode == 2 and 'dimopt recover' in res.stderr
+    out = tmp_path / 'recovered.mcap'
+    res = run_cli('recover', path, out)
+    assert 'recovered' in res.stdout
+    bag = read_bag(str(out))
+    assert len(bag.on('/dimopt/candidates')) >= 20
+    assert bag.run_metadata()['run_id'] == 'killed'
+    messages, _ = rosbags_read(str(out))
+    assert len(messages) == len(bag.messages)
+
+
+def test_replay_republishes_field_for_field_in_order(recorded, ros):
+    out, live, _, _ = recorded
+    node = ros.node('replay_probe')
+    got = []
+    node.create_subscription(TorqueProfile, '/replayed/dimopt/torque_profiles', got.append,
+                             WORK_QOS)
+    proc = subprocess.Popen([executable('replay'), out['recording'], '--rate', '4',
+                             '--topics', '/dimopt/torque_profiles', '--wait-for-subscribers',
+                             '--ros-args', '-r',
+                             '/dimopt/torque_profiles:=/replayed/dimopt/torque_profiles'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        ros.spin_until(lambda: len(got) >= len(live['profiles']), what='the replay')
+    finally:
+        proc.wait(timeout=WAIT)
+    assert proc.returncode == 0
+    assert [p.candidate_id for p in got] == [p.candidate_id for p in live['profiles']]
+    assert all(a == b for a, b in zip(got, live['profiles']))
+
+
+def test_replay_keeps_the_recorded_timing(tmp_path, ros):
+    path = str(tmp_path / 'timed.mcap')
+    gaps = [0.20, 0.35, 0.20, 0.50, 0.25, 0.30]
+    t = time.time_ns()
+    with RunRecorder(path, {'run_id': 'timed'}) as rec:
+        for i, gap in enumerate([0.0] + gaps):
+            t += int(gap * 1e9)
+            rec.record('/dimopt/status', OptimizationStatus(run_id='timed', iteration=i),
+                       STREAM_QOS, stamp_ns=t)
+    node = ros.node('timing_probe')
+    arrivals = []
+    node.create_subscription(OptimizationStatus, TOPIC_STATUS,
+                             lambda m: arrivals.append((time.monotonic(), m.iteration)),
+                             STREAM_QOS)
+    proc = subprocess.Popen([executable('replay'), path, '--wait-for-subscribers'])
+    try:
+        ros.spin_until(lambda: len(arrivals) == len(gaps) + 1, what='the timed replay')
+    finally:
+        proc.wait(timeout=WAIT)
+    assert [i for _, i in arrivals] == list(range(len(gaps) + 1))
+    measured = np.diff([a for a, _ in arrivals])
+    np.testing.assert_allclose(measured, gaps, rtol=0.10)
+
+
+def test_inspect_summarises_and_rescores(recorded):
+    out, live, _, _ = recorded
+    s = json.loads(run_cli('inspect', out['recording'], '--json', '--objective',
+                           'peak').stdout)
+    assert s['run_id'] == 'rec' and s['outcome'] == 'succeeded'
+    assert s['links'] == out['links'] and s['evaluations'] == out['evaluations']
+    assert s['candidates'] == s['profiles'] == out['evaluations']
+    assert s['infeasible'] == sum(not p.feasible for p in live['profiles'])
+    assert s['history'][-1]['state'] == 'succeeded'
+    feasible = [p for p in live['profiles'] if p.feasible]
+    assert s['rescored']['designs'] == len(feasible)
+    best_peak = min(float(np.max(np.abs(p.torques))) for p in feasible)
+    assert s['rescored']['best']['value'] == pytest.approx(best_peak, rel=1e-12)
+    runs = json.loads(run_cli('runs', os.path.dirname(out['recording']), '--json').stdout)
+    assert [r['run_id'] for r in runs] == ['rec'] and runs[0]['outcome'] == 'succeeded'
+
+
+@pytest.mark.parametrize('cut', [0, 7, 100, 0.5, -1])
+def test_corrupt_or_truncated_files_give_one_line_and_exit_2(tmp_path, cut):
+    src = sorted(glob.glob(os.path.join(ROOT, 'bags', '**', '*.mcap'), recursive=True))[0]
+    data = open(src, 'rb').read()
+    if cut == -1:
+        data = data[:200] + bytes(b ^ 0x5A for b in data[200:400]) + data[400:]
+    else:
+        data = data[:int(len(data) * cut) if isinstance(cut, float) else cut]
+    bad = tmp_path / 'bad.mcap'
+    bad.write_bytes(data)
+    res = run_cli('inspect', bad, check=False)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert 'Traceback' not in res.stderr and str(bad) in res.stderr
+    rep = subprocess.run([executable('replay'), str(bad)], capture_output=True, text=True,
+                         timeout=WAIT)
+    assert rep.returncode == 2 and 'Traceback' not in rep.stderr, rep.stderr
+    assert rep.stderr.strip().splitlines()[-1].startswith('replay: error:')
+
+
+def test_committed_example_bags_read_back():
+    files = sorted(glob.glob(os.path.join(ROOT, 'bags', '**', '*.mcap'), recursive=True))
+    assert len(files) >= 2
+    gravities = set()
+    for path in files:
+        bag = read_bag(path)
+        messages, _ = rosbags_read(path)
+        assert len(messages) == len(bag.messages) > 0
+        meta = bag.run_metadata()
+        assert meta['outcome'] == 'succeeded'
+        gravities.add(meta['settings']['gravity'])
+    assert {0.0, 9.81} <= gravities
