@@ -62,19 +62,24 @@ class Probe:
         self.request.publish(RunRequest(run_id=run_id, method=method, gravity=-1.0,
                                         margin=-1.0))
         self.spin_until(lambda: run_id in self.results)
-        return time.perf_counter() - t0, self.results[run_id]
+        elapsed = time.perf_counter() - t0
+        result = self.results[run_id]
+        if result.recording:    # the optimiser is ready again once the file is finished
+            self.spin_until(lambda: is_finished(result.recording))
+        return elapsed, result
 
 
 @contextlib.contextmanager
-def graph(probe: Probe, **optimizer):
+def graph(probe: Probe, stream: bool = True, **optimizer):
     procs = [subprocess.Popen([executable(exe)] + ros_args(name, params),
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for exe, name, params in (('trajectory_node', 'trajectory_node', PATH),
-                                       ('dynamics_node', 'dyn', {}),
+                                       ('dynamics_node', 'dyn',
+                                        {'stream_joint_states': stream}),
                                        ('optimizer_node', 'optimizer_node', optimizer))]
     try:
         probe.spin_until(lambda: probe.request.get_subscription_count() and
-                         probe.cands.get_subscription_count() >= 2)
+                         probe.cands.get_subscription_count() >= 1)
         yield
     finally:
         stop_processes(procs)
@@ -110,18 +115,21 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 print(f'  torque-profile round trips, batches of {batch:3d}: '
                       f'{total / dt:8.0f} /s')
-            t_plain = min(probe.run(f'plain-{i}', 'global')[0] for i in range(3))
-        with graph(probe, record=True, bag_dir=bags):
-            runs = [probe.run(f'recorded-{i}', 'global') for i in range(3)]
-            t_rec = min(t for t, _ in runs)
-            path = runs[-1][1].recording
-            probe.spin_until(lambda: is_finished(path))
-            size = os.path.getsize(path)
-        print('\nrecording (global, N = 100, joint-state stream on; best of 3)')
-        print(f'  without {t_plain * 1e3:8.1f} ms, with {t_rec * 1e3:8.1f} ms: '
-              f'{(t_rec / t_plain - 1) * 100:+6.1f} % (goal <= +10 %)')
-        print(f'  {size} bytes for {runs[-1][1].evaluations} evaluations: '
-              f'{size / runs[-1][1].evaluations:8.0f} bytes per evaluation')
+        print('\nrecording (global, N = 100; best of 3 runs each)')
+        for stream in (True, False):
+            times = {}
+            for record in (False, True):
+                extra = {'bag_dir': bags} if record else {}
+                with graph(probe, stream=stream, record=record, **extra):
+                    runs = [probe.run(f'{stream}-{record}-{i}', 'global') for i in range(3)]
+                times[record] = min(t for t, _ in runs)
+                if record:
+                    size = os.path.getsize(runs[-1][1].recording)
+                    n = runs[-1][1].evaluations
+            print(f'  joint-state stream {"on " if stream else "off"}: without '
+                  f'{times[False] * 1e3:7.1f} ms, with {times[True] * 1e3:7.1f} ms: '
+                  f'{(times[True] / times[False] - 1) * 100:+6.1f} % (goal <= +10 %); '
+                  f'{size / n:7.0f} bytes per evaluation')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()

@@ -208,6 +208,16 @@ def evaluation_from_profiles(links, profiles: Iterable[TorqueProfile],
     return Evaluation(links, times, q, qd, qdd, tau, dqd, dtau, feasible, tuple(reasons))
 
 
+def header_frame_id(cdr: bytes) -> str:
+    """``header.frame_id`` of a CDR-serialised message whose first field is a
+    std_msgs/Header (4-byte encapsulation, stamp sec and nanosec, then the string), read
+    without deserialising the rest: a cheap filter for high-rate streams."""
+    if len(cdr) < 16:
+        return ''
+    n = int.from_bytes(cdr[12:16], 'little' if cdr[1] else 'big')
+    return cdr[16:16 + max(0, n - 1)].decode('utf-8', 'replace')
+
+
 def joint_states(profile: TorqueProfile, stamp: float) -> list[JointState]:
     """One JointState per sample (position, velocity, effort = torque), stamped
     ``stamp`` + the sample time."""

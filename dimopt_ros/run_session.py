@@ -2,9 +2,12 @@
 its status and result, and its recording. ROS-aware but not a node: the node hands it
 publish functions and forwards every message its raw subscriptions take from DDS.
 
-The recording holds the loop's messages as DDS delivered them (the node subscribes, raw,
-to the topics it publishes too), filtered to this run: path, candidates, torque profiles,
-joint states (``frame_id`` = ``<run id>/<candidate id>``), status and result.
+The recording holds the loop's messages as DDS carried them, filtered to this run: what
+the node receives (path, torque profiles, joint states with ``frame_id`` =
+``<run id>/<candidate id>``, and its own result, heard back) as the raw bytes its
+subscriptions took; what it sends at a high rate (candidates, status: types without
+unbounded sequences, for which rclpy's serialisation is exactly the wire's) serialised as
+it publishes them.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ from .core.errors import DimoptError
 from .core.evaluate import Material
 from .core.search import Problem, SearchSettings, optimize
 from .graph_evaluator import GraphEvaluator
+from .interfaces import LOOP_TOPICS
 from .recording.writer import RunRecorder
 
 SEARCH = ('method', 'objective', 'margin', 'a1', 'optimize_a1', 'seed')
@@ -48,8 +52,8 @@ class RunSession:
                 'outcome': 'running'})
 
     def _ours(self, key: str, msg) -> bool:
-        if key == 'joint_states':
-            return msg.header.frame_id.startswith(f'{self.run_id}/')
+        if key == 'joint_states':          # msg is just its header's frame_id
+            return msg.startswith(f'{self.run_id}/')
         return getattr(msg, 'run_id', None) == self.run_id   # the path: see run()
 
     def on_message(self, key: str, spec, data: bytes, msg) -> None:
@@ -69,9 +73,15 @@ class RunSession:
             self.recorder.close(self._outcome or {'outcome': 'interrupted', 'message': why})
 
     # -- the worker -----------------------------------------------------------------
+    def _send(self, key: str, msg) -> None:
+        self.publish[key](msg)
+        if self.recorder is not None:
+            spec = LOOP_TOPICS[key]
+            self.recorder.record(self.topics[key], msg, spec[2])
+
     def _status(self, state: str, problem: Optional[Problem], message: str = '') -> None:
         best = problem.best() if problem is not None else None
-        self.publish['status'](status_to_msg(
+        self._send('status', status_to_msg(
             self.run_id, state, problem.batches if problem else 0,
             problem.evaluations if problem else 0, best.links if best else None,
             best.objective if best else 0.0, message))
@@ -101,7 +111,8 @@ class RunSession:
                                          path_spec[2])
             path = path_from_msg(path_msg)
             self.evaluator = GraphEvaluator(
-                self.run_id, path_msg.path_id, material, self.publish['candidates'],
+                self.run_id, path_msg.path_id, material,
+                lambda m: self._send('candidates', m),
                 self.evaluators, self.timeout, self.retries)
             problem = Problem(path, material, search, self.evaluator,
                               lambda pr: self._status('running', pr))

@@ -124,6 +124,17 @@ def test_joint_states_carry_the_torques_in_effort():
     assert cv.time_from_msg(states[-1].header.stamp) == pytest.approx(51.0)
 
 
+def test_frame_id_is_read_from_the_cdr_bytes():
+    from rclpy.serialization import serialize_message
+    path = _path()
+    ev = evaluate(path, [1.0, 1.0, 0.9], Material())
+    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg('run-7', 3, ev.links[0], Material()),
+                            'p', '/dyn', 1.0)
+    for js in cv.joint_states(msg, 0.0)[:3]:
+        assert cv.header_frame_id(serialize_message(js)) == 'run-7/3'
+    assert cv.header_frame_id(b'') == ''
+
+
 def test_result_round_trip():
     result = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0)).solve()
     msg = cv.result_to_msg('r1', result, 'ok', {'/a': 3, '/b': 4}, '{}', 1.0, 2.0,

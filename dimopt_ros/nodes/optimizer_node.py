@@ -21,6 +21,7 @@ from dimopt_msgs.msg import CartesianPath, RunRequest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
+from ..conversions import header_frame_id
 from ..core.errors import DimoptError
 from ..interfaces import LOOP_TOPICS as TOPICS, TOPIC_PATH, TOPIC_RUN_REQUEST
 from ..params import declare, values
@@ -66,14 +67,17 @@ class OptimizerNode(Node):
         self._subs = {k: self.create_subscription(
             cls, topic, lambda data, k=k: self._on_raw(k, data), qos, raw=True)
             for k, (cls, topic, qos) in TOPICS.items()
-            if recording or k in ('path', 'profiles')}
+            if k in ('path', 'profiles') or (recording and k in ('joint_states', 'result'))}
         self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
         if self.get_parameter('autostart').value:
             self.start_run(self.get_parameter('run_id').value)
 
     def _on_raw(self, key: str, data: bytes) -> None:
         """Every subscription is raw: the bytes are recorded as DDS delivered them."""
-        msg = deserialize_message(data, TOPICS[key][0])
+        if key == 'joint_states':      # high rate: only its header is read
+            msg = header_frame_id(data)
+        else:
+            msg = deserialize_message(data, TOPICS[key][0])
         if key == 'path':
             self.path_msg, self.path_raw = msg, data
             self.path_ready.set()
