@@ -169,6 +169,89 @@ def cmd_recover(a) -> int:
     return 0
 
 
+def cmd_sweep(a) -> int:
+    import os
+
+    from .study.presets import ASSUMPTIONS, PRESETS
+    from .study.sweep import Progress, run_sweep
+    from .study.verdicts import format_verdicts, verdicts
+    cases = PRESETS[a.preset](reduced=a.reduced)
+    out = a.out or os.path.join('studies', a.preset + ('-reduced' if a.reduced else ''))
+    assumed = {'preset': a.preset, 'reduced': a.reduced, 'assumptions': ASSUMPTIONS[a.preset],
+               'cases': len(cases)}
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, 'assumptions.json'), 'w', encoding='utf-8') as f:
+        json.dump(assumed, f, indent=1)
+    if not a.json:
+        print(f'sweep {a.preset}: {len(cases)} cases into {out}; values the paper does not '
+              f'give, assumed here:')
+        print(json.dumps(ASSUMPTIONS[a.preset], indent=1))
+    bar = Progress(len(cases))
+    try:
+        rows = run_sweep(cases, out, a.jobs, bar.update)
+    except KeyboardInterrupt:
+        print(f'dimopt: interrupted; run the same command again to resume ({out})',
+              file=sys.stderr)
+        return 130
+    vs = verdicts(rows)
+    with open(os.path.join(out, 'verdicts.json'), 'w', encoding='utf-8') as f:
+        json.dump(vs, f, indent=1)
+    failed = [r for r in rows if r.get('error')]
+    if a.json:
+        print(json.dumps({'out': out, 'cases': len(rows), 'failed': len(failed),
+                          'verdicts': vs, 'assumptions': assumed}))
+    else:
+        print(format_verdicts(vs))
+        print(f'{len(rows)} cases ({len(failed)} without a feasible design): '
+              f'{out}/results.csv, results.json, verdicts.json')
+    return 0
+
+
+def cmd_plot(a) -> int:
+    import os
+
+    from .recording.reader import read_bag
+    from .study.figures import run_figures
+    out = a.out or os.path.splitext(a.file)[0] + '-plots'
+    for f in run_figures(read_bag(a.file), out):
+        print(f)
+    return 0
+
+
+def cmd_report(a) -> int:
+    import os
+
+    from .study.report import write_report
+    if os.path.isdir(a.source):
+        from .study.figures import sweep_figures
+        with open(os.path.join(a.source, 'results.json'), encoding='utf-8') as f:
+            rows = json.load(f)
+        with open(os.path.join(a.source, 'assumptions.json'), encoding='utf-8') as f:
+            assumed = json.load(f)
+        from .study.verdicts import verdicts
+        figures = sweep_figures(rows, os.path.join(a.source, 'figures'))
+        labels = sorted({k for r in rows for k in r} - {'settings', 'case_id', 'error'} -
+                        {'a1', 'a2', 'a3', 'ratio', 'objective', 'evaluations', 'stretch',
+                         'far_distance', 'near_distance', 'converged'})
+        out = write_report(a.out or os.path.join(a.source, 'report.html'),
+                           f'dimopt study: {assumed["preset"]}', assumed, figures, rows,
+                           ['case_id', *labels, 'a2', 'a3', 'ratio', 'objective', 'stretch'],
+                           verdicts(rows))
+    else:
+        from .recording.inspect import summary
+        from .recording.reader import read_bag
+        from .study.figures import run_figures
+        bag = read_bag(a.source)
+        s = summary(bag)
+        figures = run_figures(bag, os.path.splitext(a.source)[0] + '-plots')
+        s.pop('history', None)
+        out = write_report(a.out or os.path.splitext(a.source)[0] + '.html',
+                           f'dimopt run {s["run_id"]}', s.get('settings', {}), figures,
+                           summary=s)
+    print(out)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog='dimopt', description='Link-length optimisation of a 3R arm '
                 '(Cho & Moon 1988) - numerical core and ROS 2 bring-up.')
@@ -199,6 +282,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument('file')
     c.add_argument('out')
     c.set_defaults(func=cmd_recover)
+    w = sub.add_parser('sweep', help='a family of optimisations: the paper\'s studies')
+    w.add_argument('--preset', choices=('paper', 'paper-figures', 'paper-tables'),
+                   default='paper')
+    w.add_argument('--reduced', action='store_true', help='a small version (for tests)')
+    w.add_argument('--jobs', type=int, default=0, help='processes (0 = one per core)')
+    w.add_argument('--out', help='folder of the results (resumes what it finds there)')
+    w.add_argument('--json', action='store_true')
+    w.set_defaults(func=cmd_sweep)
+    pl = sub.add_parser('plot', help='figures of a recorded run (PNG)')
+    pl.add_argument('file')
+    pl.add_argument('--out', help='folder of the figures')
+    pl.set_defaults(func=cmd_plot)
+    rp = sub.add_parser('report', help='one HTML report of a sweep folder or a recording')
+    rp.add_argument('source', help='a sweep folder or an MCAP file')
+    rp.add_argument('--out', help='the HTML file')
+    rp.set_defaults(func=cmd_report)
     return p
 
 

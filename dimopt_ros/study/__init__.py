@@ -1,0 +1,2 @@
+"""Design studies: families of optimisations (sweeps), verdicts on the paper's
+conclusions, plots and an HTML report. ROS-free."""

@@ -1,0 +1,98 @@
+"""Design studies: the reduced paper study and its verdicts, figures, the HTML report,
+and a sweep that resumes after SIGINT."""
+from __future__ import annotations
+
+import base64
+import glob
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import ROOT, WAIT, run_cli
+
+
+@pytest.fixture(scope='module')
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp('study') / 'paper'
+    res = json.loads(run_cli('sweep', '--preset', 'paper', '--reduced', '--json', '--out',
+                             out).stdout)
+    return out, res
+
+
+def test_reduced_paper_study_confirms_conclusions_1_and_3(study):
+    out, res = study
+    verdicts = {v['claim']: v for v in res['verdicts']}
+    assert verdicts[1]['agrees'] is True and 1.0 < verdicts[1]['min'] < verdicts[1]['max'] < 1.1
+    assert verdicts[3]['agrees'] is True and verdicts[3]['towards_axis'] is True
+    assert verdicts[2]['agrees'] in (True, False)          # reported either way
+    assumed = json.loads((out / 'assumptions.json').read_text())
+    assert 'start' in assumed['assumptions']['figures']
+    rows = json.loads((out / 'results.json').read_text())
+    assert len(rows) == res['cases'] and (out / 'results.csv').read_text().count('\n') \
+        == len(rows) + 1
+
+
+def _check_png(path):
+    img = Image.open(path)
+    assert img.format == 'PNG' and img.size[0] >= 400 and img.size[1] >= 250
+    pixels = np.asarray(img.convert('L'), dtype=float)
+    assert pixels.std() > 10, f'{path} looks blank'
+    axes = json.loads(img.text['Description'])
+    assert axes and all(a['x'] and a['y'] for a in axes), (path, axes)
+
+
+def test_report_embeds_every_figure(study):
+    out, _ = study
+    html_path = run_cli('report', out).stdout.strip()
+    figures = sorted(glob.glob(str(out / 'figures' / '*.png')))
+    names = {os.path.basename(f) for f in figures}
+    assert names >= {'directions.png', 'tables.png', 'objective_map.png', 'torques.png',
+                     'convergence.png'}
+    for f in figures:
+        _check_png(f)
+    html = open(html_path, encoding='utf-8').read()
+    embedded = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
+    assert sorted(base64.b64decode(e) for e in embedded) == \
+        sorted(open(f, 'rb').read() for f in figures)
+    assert 'Conclusion 1' in html and 'Conclusion 3' in html and '<table>' in html
+
+
+def test_plot_and_report_of_a_recorded_run(tmp_path):
+    bag = os.path.join(ROOT, 'bags', 'examples', 'paper_gravity.mcap')
+    files = run_cli('plot', bag, '--out', tmp_path / 'plots').stdout.split()
+    assert len(files) == 3
+    for f in files:
+        _check_png(f)
+    html = run_cli('report', bag, '--out', tmp_path / 'run.html').stdout.strip()
+    assert open(html, encoding='utf-8').read().count('data:image/png;base64,') == 3
+
+
+def test_interrupted_sweep_resumes_without_redoing_cases(tmp_path):
+    out = tmp_path / 'tables'
+    cmd = [os.path.join(sys.prefix, 'bin', 'dimopt'), 'sweep', '--preset', 'paper-tables',
+           '--jobs', '1', '--out', str(out)]
+    log = out / 'results.jsonl'
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + WAIT
+    while not (log.exists() and log.read_text().count('\n') >= 5):
+        assert time.monotonic() < deadline and proc.poll() is None, 'sweep did not start'
+        time.sleep(0.05)   # polling a file the sweep appends to
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=WAIT)
+    assert proc.returncode == 130 and 'resume' in err
+    first = [json.loads(line)['case_id'] for line in log.read_text().splitlines()]
+    assert 5 <= len(first) < 156
+    res = subprocess.run(cmd + ['--json'], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    ids = [json.loads(line)['case_id'] for line in log.read_text().splitlines()]
+    assert len(ids) == len(set(ids)) == 156
+    assert ids[:len(first)] == first
+    assert 'done' in res.stderr and f'{len(first) + 1}/156' in res.stderr
