@@ -25,6 +25,11 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+# what a recorder takes: reliable and keep-all, so that a reader that falls behind a
+# burst (the joint-state stream) slows the writer down instead of losing samples
+RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 # the joint-state stream and status: reliable, volatile
 STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,

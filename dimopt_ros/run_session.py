@@ -86,7 +86,7 @@ class RunSession:
             problem.evaluations if problem else 0, best.links if best else None,
             best.objective if best else 0.0, message))
 
-    def _drain(self, quiet: float = 0.1, limit: float = 5.0) -> None:
+    def _drain(self, quiet: float = 0.25, limit: float = 5.0) -> None:
         """Until our result came back through DDS and no message arrived for ``quiet``
         seconds (the joint-state stream of the last answers), at most ``limit``."""
         deadline = time.monotonic() + limit

@@ -88,11 +88,14 @@ def ros():
             self.nodes.append(n)
             return n
 
-        def spin_until(self, cond, timeout: float = WAIT, what: str = 'condition'):
+        def spin_until(self, cond, timeout: float = WAIT, what='condition'):
+            """Spin until ``cond()``; ``what`` (a string or a callable giving one) says
+            what was awaited when it times out."""
             deadline = time.monotonic() + timeout
             while not cond():
                 if time.monotonic() > deadline:
-                    raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
+                    text = what() if callable(what) else what
+                    raise AssertionError(f'timed out after {timeout:g} s waiting for {text}')
                 self.executor.spin_once(timeout_sec=0.05)
 
     r = Ros()

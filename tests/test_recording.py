@@ -19,6 +19,8 @@ from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from conftest import ROOT, WAIT, Loop, executable, run_cli, start_path
+from dimopt_ros.conversions import candidate_to_msg
+from dimopt_ros.core.evaluate import Material
 from dimopt_ros.interfaces import (STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES,
                                    TOPIC_STATUS, WORK_QOS)
 from dimopt_ros.recording.reader import read_bag
@@ -72,13 +74,31 @@ def recorded(procs, ros, tmp_path):
                                           live['profiles'].append, WORK_QOS)]
     ros.spin_until(lambda: all(s.get_publisher_count() > 0 for s in subs),
                    what='the probe to hear optimizer_node and dyn')
+    # both ends matched: dyn answers the probe's own warm-up candidate
+    warm = loop.node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+    sent = [0.0]
+
+    def warmed_up() -> bool:       # one warm-up candidate every half second
+        if time.monotonic() - sent[0] > 0.5:
+            warm.publish(candidate_to_msg('warmup', 0, [1.0, 1.0, 1.0], Material()))
+            sent[0] = time.monotonic()
+        return any(p.run_id == 'warmup' for p in live['profiles'])
+
+    ros.spin_until(warmed_up, what='warm-up')
+    for k in live:
+        live[k].clear()
     hashes = {t: loop.node.get_publishers_info_by_topic(t)
               for t in ('/dimopt/torque_profiles', '/dimopt/path')}
     loop.start('rec')
     out = loop.result('rec')
     assert out['success'], out['message']
     assert loop.recording('rec') == out['recording']
-    ros.spin_until(lambda: len(live['profiles']) >= out['evaluations'], what='profiles')
+    ros.spin_until(lambda: len([p for p in live['profiles'] if p.run_id == 'rec'])
+                   >= out['evaluations'],
+                   what=lambda: f'profiles: {len(live["profiles"])} of '
+                                f'{out["evaluations"]}, {len(live["candidates"])} candidates')
+    for k in live:
+        live[k][:] = [m for m in live[k] if m.run_id == 'rec']
     return out, live, loop, hashes
 
 
@@ -95,9 +115,10 @@ def test_recording_reads_back_with_an_independent_reader(recorded):
     assert len(by_topic['/dimopt/torque_profiles']) == n
     assert len(by_topic['/dimopt/path']) == 1 and len(by_topic['/dimopt/result']) == 1
     assert len(by_topic['/dimopt/status']) >= n
-    feasible = [p for p in live['profiles'] if p.feasible]
+    feasible = [p for p in by_topic['/dimopt/torque_profiles'] if p.feasible]
     assert len(by_topic['/dimopt/joint_states']) == sum(len(p.times) for p in feasible)
     rec_c = {c.candidate_id: c for c in by_topic['/dimopt/candidates']}
+    assert len(live['candidates']) >= n - 1    # the probe may miss the very first one
     for c in live['candidates']:
         assert same(c, rec_c[c.candidate_id])
     rec_p = {p.candidate_id: p for p in by_topic['/dimopt/torque_profiles']}

@@ -17,13 +17,14 @@ import uuid
 from collections import Counter
 from typing import Optional
 
-from dimopt_msgs.msg import CartesianPath, RunRequest
+from dimopt_msgs.msg import CartesianPath, DesignCandidate, RunRequest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from ..conversions import header_frame_id
 from ..core.errors import DimoptError
-from ..interfaces import LOOP_TOPICS as TOPICS, TOPIC_PATH, TOPIC_RUN_REQUEST
+from ..interfaces import LOOP_TOPICS as TOPICS
+from ..interfaces import RECORD_QOS, TOPIC_PATH, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..run_session import MATERIAL, SEARCH, RunSession
 from .runner import run_node
@@ -58,6 +59,8 @@ class OptimizerNode(Node):
         self.path_ready = threading.Event()
         self.session: Optional[RunSession] = None
         self.ignored: Counter = Counter()
+        self.received: Counter = Counter()   # raw messages taken, per topic key
+        self._ping: tuple = ('', set())      # (ping run id, nodes that answered it)
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
         threading.Thread(target=self._work, daemon=True).start()
         self._pubs = {k: self.create_publisher(*TOPICS[k])
@@ -65,7 +68,8 @@ class OptimizerNode(Node):
         self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
         recording = self.get_parameter('record').value
         self._subs = {k: self.create_subscription(
-            cls, topic, lambda data, k=k: self._on_raw(k, data), qos, raw=True)
+            cls, topic, lambda data, k=k: self._on_raw(k, data),
+            qos if k == 'path' else RECORD_QOS, raw=True)
             for k, (cls, topic, qos) in TOPICS.items()
             if k in ('path', 'profiles') or (recording and k in ('joint_states', 'result'))}
         self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
@@ -74,6 +78,7 @@ class OptimizerNode(Node):
 
     def _on_raw(self, key: str, data: bytes) -> None:
         """Every subscription is raw: the bytes are recorded as DDS delivered them."""
+        self.received[key] += 1
         if key == 'joint_states':      # high rate: only its header is read
             msg = header_frame_id(data)
         else:
@@ -81,6 +86,9 @@ class OptimizerNode(Node):
         if key == 'path':
             self.path_msg, self.path_raw = msg, data
             self.path_ready.set()
+        if key == 'profiles' and msg.run_id == self._ping[0]:
+            self._ping[1].add(msg.evaluator)
+            return
         session = self.session
         if session is not None:
             session.on_message(key, TOPICS[key], data, msg)
@@ -133,18 +141,26 @@ class OptimizerNode(Node):
         self.session = session
         if not self.path_ready.wait(p('path_timeout').value):
             self.get_logger().warning(f'no path on {TOPIC_PATH} yet')
-        self._wait_for_graph(p('timeout').value)
+        self._wait_for_graph(run_id, p('timeout').value)
         session.run(self.path_msg, TOPICS['path'], self.path_raw)
         self.session = None
+        self.get_logger().info(f'messages taken so far: {dict(self.received)}')
 
-    def _wait_for_graph(self, timeout: float) -> None:
-        """Until a dynamics node listens and answers can reach us (or ``timeout``)."""
+    def _wait_for_graph(self, run_id: str, timeout: float) -> None:
+        """Until every dynamics node seen has answered a ping (a candidate of run
+        ``<run id>#ping``), or ``timeout``: discovery alone does not mean that both ends
+        have matched, and a candidate sent before they have is lost."""
         deadline = time.monotonic() + timeout
+        self._ping = (f'{run_id}#ping', set())
         while time.monotonic() < deadline:
-            if self._evaluators() and all(
-                    sub.get_publisher_count() > 0 for sub in self._subs.values()):
+            seen = set(self._evaluators())
+            if seen and seen <= self._ping[1]:
                 return
-            time.sleep(0.05)   # polling the graph; no event exists for matching
+            if seen and all(sub.get_publisher_count() for sub in self._subs.values()):
+                self._pubs['candidates'].publish(DesignCandidate(
+                    run_id=self._ping[0], link_lengths=[1.0, 1.0, 1.0], mass_per_length=1.0,
+                    radius=0.1, elbow='up'))
+            time.sleep(0.1)   # polling the graph; no event exists for matching
 
     def destroy_node(self) -> None:
         if self.session is not None:
