@@ -13,7 +13,7 @@ MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/p
 ROS_ENV := AMENT_PREFIX_PATH=$(VENV_ABS) CMAKE_PREFIX_PATH=$(VENV_ABS) PATH=$(VENV_ABS)/bin:$$PATH
 GENERATOR := $(if $(shell command -v ninja 2>/dev/null),-G Ninja,)
 
-.PHONY: setup demo test lint bench check-tools clean examples
+.PHONY: setup demo test lint bench check-tools clean examples gallery
 
 setup: $(STAMPS)/package
 
@@ -64,6 +64,7 @@ demo: setup
 bench: setup
 	$(PY) bench/bench_core.py
 	$(DISCOVERY) $(PY) bench/bench_graph.py
+	$(PY) bench/bench_study.py
 
 clean:
 	rm -rf $(BUILD) $(VENV)
@@ -75,3 +76,13 @@ examples: setup
 	rm -f bags/examples/paper_no_gravity.mcap bags/examples/paper_gravity.mcap
 	$(DISCOVERY) $(EXAMPLE) --gravity 0 --run-id paper_no_gravity > build/example0.json
 	$(DISCOVERY) $(EXAMPLE) --gravity 9.81 --run-id paper_gravity > build/example1.json
+
+# the README's gallery: figures of a committed recording and of the full paper study
+gallery: setup
+	$(VENV_ABS)/bin/dimopt sweep --out build/study-paper > build/study-paper.txt
+	$(VENV_ABS)/bin/dimopt report build/study-paper
+	$(VENV_ABS)/bin/dimopt plot bags/examples/paper_gravity.mcap --out build/gallery-run
+	mkdir -p bags/examples/gallery
+	cp build/study-paper/figures/directions.png build/study-paper/figures/tables.png \
+	    build/study-paper/figures/objective_map.png build/study-paper/figures/torques.png \
+	    build/gallery-run/convergence.png bags/examples/gallery/
