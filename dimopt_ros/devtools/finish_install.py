@@ -3,8 +3,8 @@
 - writes ``<prefix>/lib/dimopt_ros/<exe>`` for every console script of dimopt_ros (what
   ``ros2 run dimopt_ros <exe>`` resolves: ament index prefix, then lib/<package>/<exe>);
 - registers the package in the ament index and links ``share/dimopt_ros/`` (package.xml,
-  launch/, config/) to the source tree, as ``colcon build --symlink-install`` does (an
-  editable pip install copies no data files);
+  launch/*, config/*) to the source tree, folders real and files linked, as
+  ``colcon build --symlink-install`` does (an editable pip install copies no data files);
 - adds ``dimopt_ament.pth`` so that any Python of the venv finds the ament index
   (AMENT_PREFIX_PATH defaults to the venv prefix when unset).
 
@@ -50,10 +50,17 @@ def register(prefix, source):
     os.makedirs(index, exist_ok=True)
     os.makedirs(share, exist_ok=True)
     made = _write_if_changed(os.path.join(index, PACKAGE), '')
-    for name in ('package.xml', 'launch', 'config'):
-        src = os.path.join(source, name)
-        if os.path.exists(src):
-            made += _link(src, os.path.join(share, name))
+    made += _link(os.path.join(source, 'package.xml'), os.path.join(share, 'package.xml'))
+    for name in ('launch', 'config'):      # real folders of linked files, as colcon makes
+        src, dst = os.path.join(source, name), os.path.join(share, name)
+        if os.path.islink(dst):
+            os.remove(dst)
+        os.makedirs(dst, exist_ok=True)
+        wanted = set(os.listdir(src)) if os.path.isdir(src) else set()
+        for old in set(os.listdir(dst)) - wanted:
+            os.remove(os.path.join(dst, old))
+        for f in sorted(wanted):
+            made += _link(os.path.join(src, f), os.path.join(dst, f))
     return made
 
 

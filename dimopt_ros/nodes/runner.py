@@ -1,11 +1,12 @@
 """The one ``main()`` of every node: Jazzy's shape, plus ``--help``.
 
 ``rclpy.init()``; spin; KeyboardInterrupt and ExternalShutdownException end quietly;
-``finally: destroy_node(); rclpy.try_shutdown()``. ``--help`` (before ``--ros-args``)
-prints the node's description and exits 0 without starting ROS.
+``finally: destroy_node(); rclpy.try_shutdown()``, further SIGINTs ignored. ``--help``
+(before ``--ros-args``) prints the node's description and exits 0 without starting ROS.
 """
 from __future__ import annotations
 
+import signal
 import sys
 from typing import Callable, Optional, Sequence
 
@@ -37,6 +38,9 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
         print(f'{name}: error: {e}', file=sys.stderr)
         return 2
     finally:
+        # a second Ctrl-C (launch forwards one, a terminal sends another) must not cut
+        # the clean-up short: it is what finishes a recording
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
