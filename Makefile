@@ -64,7 +64,7 @@ demo: setup
 bench: setup
 	$(PY) bench/bench_core.py
 	$(DISCOVERY) $(PY) bench/bench_graph.py
-	$(PY) bench/bench_study.py
+	$(DISCOVERY) $(PY) bench/bench_study.py
 
 clean:
 	rm -rf $(BUILD) $(VENV)

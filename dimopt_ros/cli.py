@@ -188,11 +188,14 @@ def cmd_sweep(a) -> int:
         print(json.dumps(ASSUMPTIONS[a.preset], indent=1))
     bar = Progress(len(cases))
     try:
-        rows = run_sweep(cases, out, a.jobs, bar.update)
+        rows = run_sweep(cases, out, a.jobs, bar.update, a.graph)
     except KeyboardInterrupt:
         print(f'dimopt: interrupted; run the same command again to resume ({out})',
               file=sys.stderr)
         return 130
+    except RuntimeError as e:
+        print(f'dimopt: error: {e}', file=sys.stderr)
+        return 1
     vs = verdicts(rows)
     with open(os.path.join(out, 'verdicts.json'), 'w', encoding='utf-8') as f:
         json.dump(vs, f, indent=1)
@@ -288,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument('--reduced', action='store_true', help='a small version (for tests)')
     w.add_argument('--jobs', type=int, default=0, help='processes (0 = one per core)')
     w.add_argument('--out', help='folder of the results (resumes what it finds there)')
+    w.add_argument('--graph', type=int, default=0, metavar='N',
+                   help='run the cases through the ROS graph with N dynamics nodes')
     w.add_argument('--json', action='store_true')
     w.set_defaults(func=cmd_sweep)
     pl = sub.add_parser('plot', help='figures of a recorded run (PNG)')

@@ -96,3 +96,23 @@ def test_interrupted_sweep_resumes_without_redoing_cases(tmp_path):
     assert len(ids) == len(set(ids)) == 156
     assert ids[:len(first)] == first
     assert 'done' in res.stderr and f'{len(first) + 1}/156' in res.stderr
+
+
+def test_sweep_through_the_graph_equals_in_process(tmp_path):
+    """Two dynamics nodes share every case's evaluations; the optima are the in-process
+    ones."""
+    graph = tmp_path / 'graph'
+    local = tmp_path / 'local'
+    run_cli('sweep', '--preset', 'paper-figures', '--reduced', '--graph', 2, '--out', graph,
+            '--json')
+    run_cli('sweep', '--preset', 'paper-figures', '--reduced', '--out', local, '--json')
+    g = {r['case_id']: r for r in json.loads((graph / 'results.json').read_text())}
+    lo = {r['case_id']: r for r in json.loads((local / 'results.json').read_text())}
+    assert g.keys() == lo.keys() and len(g) == 5
+    for k, row in lo.items():
+        assert not g[k]['error'], g[k]['error']
+        for a in ('a1', 'a2', 'a3'):
+            assert abs(g[k][a] - row[a]) <= 1e-6, (k, a)
+        counts = g[k]['evaluations_per_node']
+        assert len(counts) == 2 and min(counts.values()) > 0, counts
+    assert len(glob.glob(str(graph / 'bags' / '*.mcap'))) == 5

@@ -164,6 +164,7 @@ class Problem:
         d_far, d_near, _, _ = segment_distances(path, settings.a1)
         self.d_far, self.d_near = d_far, d_near
         self._scale: Optional[float] = None
+        self._last: Optional[tuple] = None     # (x, value, gradient) of the last design
 
     # -- geometry -------------------------------------------------------------------
     def links(self, x) -> NDArray[np.float64]:
@@ -219,7 +220,13 @@ class Problem:
         return min(feas, key=lambda r: r.objective) if feas else None
 
     def value_and_grad(self, x, stage: str):
-        vals, grads, _ = self.evaluate(np.asarray(x)[None, :], True, stage)
+        """Objective and gradient at one design; the last one is remembered, so asking
+        again for the same design (a method's first or last point) costs nothing."""
+        x = np.array(x, dtype=float)
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[1], self._last[2].copy()
+        vals, grads, _ = self.evaluate(x[None, :], True, stage)
+        self._last = (x, float(vals[0]), grads[0].copy())
         return float(vals[0]), grads[0]
 
     def scale(self, x) -> float:

@@ -17,14 +17,14 @@ import uuid
 from collections import Counter
 from typing import Optional
 
-from dimopt_msgs.msg import CartesianPath, DesignCandidate, RunRequest
+from dimopt_msgs.msg import DesignCandidate, RunRequest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from ..conversions import header_frame_id
 from ..core.errors import DimoptError
 from ..interfaces import LOOP_TOPICS as TOPICS
-from ..interfaces import RECORD_QOS, TOPIC_PATH, TOPIC_RUN_REQUEST
+from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..run_session import MATERIAL, SEARCH, RunSession
 from .runner import run_node
@@ -54,9 +54,7 @@ class OptimizerNode(Node):
         super().__init__('optimizer_node')
         for name, default, text, lo, hi in PARAMETERS:
             declare(self, name, default, text, lo, hi)
-        self.path_msg: Optional[CartesianPath] = None
-        self.path_raw = b''
-        self.path_ready = threading.Event()
+        self.path: Optional[tuple] = None     # (CartesianPath, its CDR bytes): the latest
         self.session: Optional[RunSession] = None
         self.ignored: Counter = Counter()
         self.received: Counter = Counter()   # raw messages taken, per topic key
@@ -84,8 +82,7 @@ class OptimizerNode(Node):
         else:
             msg = deserialize_message(data, TOPICS[key][0])
         if key == 'path':
-            self.path_msg, self.path_raw = msg, data
-            self.path_ready.set()
+            self.path = (msg, data)
         if key == 'profiles' and msg.run_id == self._ping[0]:
             self._ping[1].add(msg.evaluator)
             return
@@ -103,15 +100,16 @@ class OptimizerNode(Node):
         if msg.a1 > 0.0:
             over['a1'] = msg.a1
         over['seed'] = msg.seed
-        if not self.start_run(msg.run_id, over):
+        if not self.start_run(msg.run_id, over, msg.path_id):
             self.get_logger().warning(f'run request {msg.run_id!r} refused: 100 queued')
 
-    def start_run(self, run_id: str = '', overrides: Optional[dict] = None) -> bool:
+    def start_run(self, run_id: str = '', overrides: Optional[dict] = None,
+                  path_id: str = '') -> bool:
         """Queue a run (runs go one after another); False if the queue is full."""
         run_id = run_id or f'run-{time.strftime("%Y%m%d-%H%M%S")}-{uuid.uuid4().hex[:6]}'
         try:
             self._queue.put_nowait((run_id, {**values(self, SEARCH + MATERIAL),
-                                             **(overrides or {})}))
+                                             **(overrides or {})}, path_id))
         except queue.Full:
             return False
         return True
@@ -128,7 +126,7 @@ class OptimizerNode(Node):
         return sorted(names(self.get_subscriptions_info_by_topic(self.topics['candidates']))
                       & names(self.get_publishers_info_by_topic(self.topics['profiles'])))
 
-    def _run(self, run_id: str, settings: dict) -> None:
+    def _run(self, run_id: str, settings: dict, path_id: str) -> None:
         p = self.get_parameter
         try:
             session = RunSession(
@@ -139,10 +137,16 @@ class OptimizerNode(Node):
             self.get_logger().error(f'run {run_id} not started: {e}')
             return
         self.session = session
-        if not self.path_ready.wait(p('path_timeout').value):
-            self.get_logger().warning(f'no path on {TOPIC_PATH} yet')
+
+        def wanted():
+            path = self.path
+            return path if path is not None and path_id in ('', path[0].path_id) else None
+        deadline = time.monotonic() + p('path_timeout').value
+        while wanted() is None and time.monotonic() < deadline:
+            time.sleep(0.05)      # polling for the path this run asks for
         self._wait_for_graph(run_id, p('timeout').value)
-        session.run(self.path_msg, TOPICS['path'], self.path_raw)
+        path = wanted() or (None, b'')
+        session.run(path[0], TOPICS['path'], path[1])
         self.session = None
         self.get_logger().info(f'messages taken so far: {dict(self.received)}')
 

@@ -74,8 +74,10 @@ class Progress:
 
 
 def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
-              progress: Optional[Callable[[int, str], None]] = None) -> list[dict]:
-    """Solve every case not yet in ``out``; return all rows in case order."""
+              progress: Optional[Callable[[int, str], None]] = None,
+              graph_nodes: int = 0) -> list[dict]:
+    """Solve every case not yet in ``out``; return all rows in case order. With
+    ``graph_nodes`` > 0 the cases go through a ROS graph with that many dynamics nodes."""
     os.makedirs(out, exist_ok=True)
     log = os.path.join(out, 'results.jsonl')
     done = load_done(log)
@@ -91,7 +93,10 @@ def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
             count += 1
             if progress:
                 progress(count, row['case_id'])
-        if jobs == 1:
+        if graph_nodes:
+            from .graph_sweep import graph_rows
+            graph_rows(cases, out, graph_nodes, keep, done)
+        elif jobs == 1:
             for c in todo:
                 keep(solve_case(c))
         else:

@@ -3,6 +3,7 @@
 
 std_msgs/Header header
 string run_id               # empty: the optimiser makes one
+string path_id              # run on this path (waits for it); empty = the latest path
 string method               # dfp, slsqp or global
 string objective_name       # effort (U), peak, rms or energy
 float64 a1                  # [m] fixed length of link 1
