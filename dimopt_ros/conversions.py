@@ -268,6 +268,19 @@ def result_to_msg(run_id: str, result: Optional[SearchResult], message: str,
     return msg
 
 
+def run_request_overrides(msg) -> dict:
+    """The settings a dimopt_msgs/RunRequest sets: empty strings, a zero a1 and negative
+    gravity or margin leave the optimiser's parameters as they are."""
+    over = {k: v for k, v in (('method', msg.method), ('objective', msg.objective_name),
+                              ('elbow', msg.elbow)) if v}
+    over.update({k: v for k, v in (('gravity', msg.gravity), ('margin', msg.margin))
+                 if v >= 0.0})
+    if msg.a1 > 0.0:
+        over['a1'] = msg.a1
+    over['seed'] = msg.seed
+    return over
+
+
 def result_from_msg(msg: OptimizationResult) -> dict:
     """The JSON fields of ``dimopt optimize`` (plus the graph's) from a result message."""
     return {'run_id': msg.run_id, 'success': msg.success, 'message': msg.message,

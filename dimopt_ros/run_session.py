@@ -28,6 +28,25 @@ from .recording.writer import RunRecorder
 
 SEARCH = ('method', 'objective', 'margin', 'a1', 'optimize_a1', 'seed')
 MATERIAL = ('mass_per_length', 'radius', 'gravity', 'elbow')
+# the optimiser node's parameters: (name, default, description, low, high)
+PARAMETERS = (
+    ('method', 'global', 'search: global, slsqp or dfp', None, None),
+    ('objective', 'effort', 'effort, peak, rms or energy', None, None),
+    ('margin', 0.0, 'fraction of reach kept clear of singularities', 0.0, 0.5),
+    ('a1', 1.0, 'length of link 1 [m]', 1e-6, 1e3),
+    ('optimize_a1', False, 'optimise a1 too (slsqp, dfp)', None, None),
+    ('seed', 0, 'seed of the search', -2 ** 63, 2 ** 63 - 1),
+    ('mass_per_length', 1.0, 'link mass per length [kg/m]', 1e-9, 1e9),
+    ('radius', 0.1, 'link radius [m]', 1e-9, 1e3),
+    ('gravity', 0.0, 'gravity along -z0 [m/s^2]; 0 = off', 0.0, 1e3),
+    ('elbow', 'up', 'inverse-kinematics branch: up or down', None, None),
+    ('timeout', 5.0, 'seconds to wait for an answer before re-sending', 1e-3, 1e4),
+    ('retries', 3, 're-sends of a missing answer before the run fails', 0, 1000),
+    ('path_timeout', 30.0, 'seconds to wait for the path', 0.0, 1e5),
+    ('autostart', False, 'start one run as soon as the path is in', None, None),
+    ('run_id', '', 'id of the autostarted run; empty = generated', None, None),
+    ('record', True, 'record every run to MCAP', None, None),
+    ('bag_dir', 'bags', 'folder of the recordings', None, None))
 
 
 class RunSession:

@@ -144,3 +144,12 @@ def test_result_round_trip():
     assert out['evaluations_per_node'] == {'/a': 3, '/b': 4}
     assert len(out['history']) == len(result.history)
     assert out['history'][0]['links'] == list(result.history[0].links)
+
+
+def test_run_request_overrides_only_what_it_sets():
+    assert cv.run_request_overrides(dm.RunRequest(gravity=-1.0, margin=-1.0, seed=3)) == \
+        {'seed': 3}
+    over = cv.run_request_overrides(dm.RunRequest(method='dfp', elbow='down', gravity=0.0,
+                                                  margin=0.05, a1=1.5, seed=0))
+    assert over == {'method': 'dfp', 'elbow': 'down', 'gravity': 0.0, 'margin': 0.05,
+                    'a1': 1.5, 'seed': 0}

@@ -21,32 +21,13 @@ from dimopt_msgs.msg import DesignCandidate, RunRequest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
-from ..conversions import header_frame_id
+from ..conversions import header_frame_id, run_request_overrides
 from ..core.errors import DimoptError
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
-from ..run_session import MATERIAL, SEARCH, RunSession
+from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
 from .runner import run_node
-
-PARAMETERS = (
-    ('method', 'global', 'search: global, slsqp or dfp', None, None),
-    ('objective', 'effort', 'effort, peak, rms or energy', None, None),
-    ('margin', 0.0, 'fraction of reach kept clear of singularities', 0.0, 0.5),
-    ('a1', 1.0, 'length of link 1 [m]', 1e-6, 1e3),
-    ('optimize_a1', False, 'optimise a1 too (slsqp, dfp)', None, None),
-    ('seed', 0, 'seed of the search', -2 ** 63, 2 ** 63 - 1),
-    ('mass_per_length', 1.0, 'link mass per length [kg/m]', 1e-9, 1e9),
-    ('radius', 0.1, 'link radius [m]', 1e-9, 1e3),
-    ('gravity', 0.0, 'gravity along -z0 [m/s^2]; 0 = off', 0.0, 1e3),
-    ('elbow', 'up', 'inverse-kinematics branch: up or down', None, None),
-    ('timeout', 5.0, 'seconds to wait for an answer before re-sending', 1e-3, 1e4),
-    ('retries', 3, 're-sends of a missing answer before the run fails', 0, 1000),
-    ('path_timeout', 30.0, 'seconds to wait for the path', 0.0, 1e5),
-    ('autostart', False, 'start one run as soon as the path is in', None, None),
-    ('run_id', '', 'id of the autostarted run; empty = generated', None, None),
-    ('record', True, 'record every run to MCAP', None, None),
-    ('bag_dir', 'bags', 'folder of the recordings', None, None))
 
 
 class OptimizerNode(Node):
@@ -93,14 +74,7 @@ class OptimizerNode(Node):
             self.ignored['no run'] += 1
 
     def _on_request(self, msg: RunRequest) -> None:
-        over = {k: v for k, v in (('method', msg.method), ('objective', msg.objective_name),
-                                  ('elbow', msg.elbow)) if v}
-        over.update({k: v for k, v in (('gravity', msg.gravity), ('margin', msg.margin))
-                     if v >= 0.0})
-        if msg.a1 > 0.0:
-            over['a1'] = msg.a1
-        over['seed'] = msg.seed
-        if not self.start_run(msg.run_id, over, msg.path_id):
+        if not self.start_run(msg.run_id, run_request_overrides(msg), msg.path_id):
             self.get_logger().warning(f'run request {msg.run_id!r} refused: 100 queued')
 
     def start_run(self, run_id: str = '', overrides: Optional[dict] = None,
