@@ -26,7 +26,6 @@ setup(
     maintainer_email='dimopt@example.org',
     description='Design-in-the-loop optimisation of 3R arm link lengths over ROS 2',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [f'{name} = {target}' for name, target in NODES.items()]
         + ['dimopt = dimopt_ros.cli:main'],
