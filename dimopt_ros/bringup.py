@@ -188,6 +188,8 @@ def cmd_run(a) -> int:
     elif out['success']:
         print_result(out)
         print(f'evaluations per dynamics node: {out["evaluations_per_node"]}')
+        if out['recording']:
+            print(f'recorded to {out["recording"]} (dimopt inspect / plot / report FILE)')
     if not out['success']:
         print(f'dimopt: error: {out["message"]}', file=sys.stderr)
         return 1
