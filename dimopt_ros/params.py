@@ -6,7 +6,6 @@ from typing import Optional
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 
 def declare(node: Node, name: str, default, description: str,
@@ -40,6 +39,3 @@ def refuse(reason: str) -> SetParametersResult:
 
 def accept() -> SetParametersResult:
     return SetParametersResult(successful=True)
-
-
-__all__ = ['declare', 'values', 'refuse', 'accept', 'Parameter']

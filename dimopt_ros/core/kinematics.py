@@ -90,7 +90,7 @@ def reach_violations(path: Path, links: NDArray[np.float64], margin: float):
     under = dist < near
     feasible = ~(over.any(axis=1) | under.any(axis=1))
     first = []
-    for i in np.flatnonzero(~feasible) if not feasible.all() else []:
+    for i in np.flatnonzero(~feasible):
         k_over = np.flatnonzero(over[i])
         k_under = np.flatnonzero(under[i])
         if k_over.size and (not k_under.size or k_over[0] <= k_under[0]):

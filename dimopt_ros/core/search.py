@@ -358,6 +358,9 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
 def grid_candidates(problem: Problem) -> NDArray[np.float64]:
     """The global stage's batch: a grid over the feasible region plus seeded random
     designs (rows of free variables)."""
+    if problem.nvar == 3:
+        raise InvalidParameterError('optimize_a1', True,
+                                    'the global stage optimises (a2, a3); use slsqp or dfp')
     G = problem.settings.grid
     u = (np.arange(G) + 0.5) / G
     S, T = np.meshgrid(u ** 2, 2.0 * u - 1.0, indexing='ij')   # denser near the stretch
@@ -365,11 +368,7 @@ def grid_candidates(problem: Problem) -> NDArray[np.float64]:
     extra = problem.settings.random_points
     s_frac = np.concatenate([S.ravel(), rng.random(extra) ** 2])
     t = np.concatenate([T.ravel(), rng.uniform(-0.98, 0.98, extra)])
-    X = problem.from_unit(s_frac, t)
-    if problem.nvar == 3:
-        raise InvalidParameterError('optimize_a1', True,
-                                    'the global stage optimises (a2, a3); use slsqp or dfp')
-    return X
+    return problem.from_unit(s_frac, t)
 
 
 def _basins(X, vals, G, count) -> list[int]:
