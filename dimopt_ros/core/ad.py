@@ -18,8 +18,8 @@ class Dual:
     __array_priority__ = 1000
 
     def __init__(self, v, d) -> None:
-        self.v = np.asarray(v, dtype=float)
-        self.d = np.asarray(d, dtype=float)
+        self.v = v if type(v) is np.ndarray else np.asarray(v, dtype=float)
+        self.d = d if type(d) is np.ndarray else np.asarray(d, dtype=float)
 
     @classmethod
     def variable(cls, v, index: int, count: int) -> 'Dual':
