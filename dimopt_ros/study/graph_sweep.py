@@ -45,8 +45,9 @@ def graph_rows(cases: list[StudyCase], out: str, dynamics_nodes: int, keep, done
         with open(os.path.join(logs, f'{name}.log'), 'w') as log:
             procs.append(subprocess.Popen([executable(exe)] + ros_args(name, params),
                                           stdout=log, stderr=subprocess.STDOUT))
-    context = rclpy.Context()
-    rclpy.init(context=context)
+    from rclpy.signals import SignalHandlerOptions
+    context = rclpy.Context()      # SIGINT stays the sweep's: it stops between cases
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f'dimopt_sweep_{uuid.uuid4().hex[:6]}', context=context)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)

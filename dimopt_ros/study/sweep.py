@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -73,6 +74,30 @@ class Progress:
         self.stream.flush()
 
 
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # workers: the parent decides
+
+
+class _Interrupt:
+    """SIGINT sets a flag that the sweep checks between cases (a KeyboardInterrupt raised
+    inside scipy's callbacks could be swallowed there)."""
+
+    def __enter__(self) -> '_Interrupt':
+        self.hit = False
+        self._old = signal.signal(signal.SIGINT, self._set)
+        return self
+
+    def _set(self, *_args) -> None:
+        self.hit = True
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc) -> None:
+        signal.signal(signal.SIGINT, self._old)
+
+
 def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
               progress: Optional[Callable[[int, str], None]] = None,
               graph_nodes: int = 0) -> list[dict]:
@@ -84,7 +109,7 @@ def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
     todo = [c for c in cases if c.case_id not in done]
     jobs = jobs or os.cpu_count() or 1
     count = len(cases) - len(todo)
-    with open(log, 'a', encoding='utf-8') as f:
+    with open(log, 'a', encoding='utf-8') as f, _Interrupt() as interrupt:
         def keep(row):
             nonlocal count
             f.write(json.dumps(row) + '\n')
@@ -93,6 +118,7 @@ def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
             count += 1
             if progress:
                 progress(count, row['case_id'])
+            interrupt.check()
         if graph_nodes:
             from .graph_sweep import graph_rows
             graph_rows(cases, out, graph_nodes, keep, done)
@@ -100,7 +126,7 @@ def run_sweep(cases: list[StudyCase], out: str, jobs: int = 0,
             for c in todo:
                 keep(solve_case(c))
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint) as pool:
                 futures = [pool.submit(solve_case, c) for c in todo]
                 try:
                     for fut in as_completed(futures):
