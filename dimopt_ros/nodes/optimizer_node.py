@@ -40,6 +40,7 @@ class OptimizerNode(Node):
         self.ignored: Counter = Counter()
         self.received: Counter = Counter()   # raw messages taken, per topic key
         self._ping: tuple = ('', set())      # (ping run id, nodes that answered it)
+        self._pong = threading.Event()       # set by each answer to a ping
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
         threading.Thread(target=self._work, daemon=True).start()
         self._pubs = {k: self.create_publisher(*TOPICS[k])
@@ -66,6 +67,7 @@ class OptimizerNode(Node):
             self.path = (msg, data)
         if key == 'profiles' and msg.run_id == self._ping[0]:
             self._ping[1].add(msg.evaluator)
+            self._pong.set()
             return
         session = self.session
         if session is not None:
@@ -118,7 +120,9 @@ class OptimizerNode(Node):
         deadline = time.monotonic() + p('path_timeout').value
         while wanted() is None and time.monotonic() < deadline:
             time.sleep(0.05)      # polling for the path this run asks for
+        t0 = time.monotonic()
         self._wait_for_graph(run_id, p('timeout').value)
+        self.get_logger().debug(f'run {run_id}: graph ready after {time.monotonic() - t0:.3f} s')
         path = wanted() or (None, b'')
         session.run(path[0], TOPICS['path'], path[1])
         self.session = None
@@ -135,10 +139,13 @@ class OptimizerNode(Node):
             if seen and seen <= self._ping[1]:
                 return
             if seen and all(sub.get_publisher_count() for sub in self._subs.values()):
+                self._pong.clear()
                 self._pubs['candidates'].publish(DesignCandidate(
                     run_id=self._ping[0], link_lengths=[1.0, 1.0, 1.0], mass_per_length=1.0,
                     radius=0.1, elbow='up'))
-            time.sleep(0.1)   # polling the graph; no event exists for matching
+                self._pong.wait(0.1)
+            else:
+                time.sleep(0.05)   # polling the graph; no event exists for discovery
 
     def destroy_node(self) -> None:
         if self.session is not None:
