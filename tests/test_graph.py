@@ -198,3 +198,13 @@ def test_trajectory_parameters_change_at_run_time(procs, ros):
     ros.spin_until(got_goal.done, what='get goal')
     assert list(got_goal.result().values[0].double_array_value) == [1.5, 1.2, 1.0]
     assert len(got) == 2
+
+
+def test_autostart_runs_once_the_path_is_in(procs, ros):
+    loop = Loop(ros)
+    start_path(procs, samples=41)
+    procs.start('dynamics_node', 'dyn', stream_joint_states=False)
+    procs.start('optimizer_node', 'optimizer_node', autostart=True, run_id='auto',
+                method='slsqp', record=False)
+    out = loop.result('auto')
+    assert out['success'] and out['recording'] == ''

@@ -251,6 +251,36 @@ def test_replay_keeps_the_recorded_timing(tmp_path, ros):
     np.testing.assert_allclose(measured, gaps, rtol=0.10)
 
 
+def test_replay_start_offset_and_loop(tmp_path, ros):
+    path = str(tmp_path / 'short.mcap')
+    t = time.time_ns()
+    with RunRecorder(path, {'run_id': 'short'}) as rec:
+        for i in range(4):
+            rec.record('/dimopt/status', OptimizationStatus(run_id='short', iteration=i),
+                       STREAM_QOS, stamp_ns=t + i * 100_000_000)
+    node = ros.node('offset_probe')
+    got = []
+    node.create_subscription(OptimizationStatus, TOPIC_STATUS,
+                             lambda m: got.append(m.iteration), STREAM_QOS)
+    proc = subprocess.Popen([executable('replay'), path, '--start-offset', '0.15',
+                             '--wait-for-subscribers'])
+    try:
+        ros.spin_until(lambda: len(got) >= 2 and proc.poll() is not None,
+                       what='the offset replay')
+    finally:
+        proc.wait(timeout=WAIT)
+    assert got == [2, 3] and proc.returncode == 0
+    got.clear()
+    proc = subprocess.Popen([executable('replay'), path, '--loop', '--rate', '4',
+                             '--wait-for-subscribers'])
+    try:
+        ros.spin_until(lambda: len(got) >= 10, what='a looped replay')
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=WAIT)
+    assert got[:8] == [0, 1, 2, 3, 0, 1, 2, 3]
+
+
 def test_inspect_summarises_and_rescores(recorded):
     out, live, _, _ = recorded
     s = json.loads(run_cli('inspect', out['recording'], '--json', '--objective',
