@@ -87,8 +87,6 @@ def recorded(procs, ros, tmp_path):
     ros.spin_until(warmed_up, what='warm-up')
     for k in live:
         live[k].clear()
-    hashes = {t: loop.node.get_publishers_info_by_topic(t)
-              for t in ('/dimopt/torque_profiles', '/dimopt/path')}
     loop.start('rec')
     out = loop.result('rec')
     assert out['success'], out['message']
@@ -99,7 +97,7 @@ def recorded(procs, ros, tmp_path):
                                 f'{out["evaluations"]}, {len(live["candidates"])} candidates')
     for k in live:
         live[k][:] = [m for m in live[k] if m.run_id == 'rec']
-    return out, live, loop, hashes
+    return out, live, loop, ros
 
 
 def test_recording_reads_back_with_an_independent_reader(recorded):
@@ -131,7 +129,12 @@ def test_recording_reads_back_with_an_independent_reader(recorded):
 
 
 def test_recording_follows_the_rosbag2_conventions(recorded):
-    out, _, _, endpoints = recorded
+    out, _, loop, ros = recorded
+    endpoints = {}
+    for topic in ('/dimopt/torque_profiles', '/dimopt/path'):   # as DDS announces them
+        ros.spin_until(lambda: loop.node.get_publishers_info_by_topic(topic),
+                       what=f'the publisher of {topic}')
+        endpoints[topic] = loop.node.get_publishers_info_by_topic(topic)
     with open(out['recording'], 'rb') as f:
         reader = make_reader(f)
         assert reader.get_header().profile == 'ros2'
