@@ -1,7 +1,8 @@
 """Benchmark of the numerical core; prints ratios against a baseline run in this process.
 
-1. samples/s of the vectorised inverse kinematics + Newton-Euler vs the same IK and a
-   Python loop over pinocchio.rnea, on one arm and path (N = 1000); goal >= 10x.
+1. samples/s of the vectorised Newton-Euler vs a Python loop over pinocchio.rnea on the
+   same arm and joint trajectory (N = 1000); goal >= 10x. Also the whole evaluation
+   (reach checks + IK + dynamics) both ways, with and without the exact gradient.
 2. wall time of one default (global) optimisation on a paper-like case (N = 100; goal
    <= 20 ms) and the evaluation counts and times of dfp, slsqp and global.
 Run: make bench (or .venv/bin/python bench/bench_core.py).
@@ -12,7 +13,10 @@ import statistics
 import time
 
 from dimopt_ros.core.case import Case
+from dimopt_ros.core.dynamics import newton_euler
 from dimopt_ros.core.evaluate import Material, evaluate
+from dimopt_ros.core.kinematics import inverse_kinematics, path_geometry
+from dimopt_ros.core.pinocchio_backend import rnea_torques
 from dimopt_ros.core.search import SearchSettings
 from dimopt_ros.core.trajectory import PathSpec, make_path
 
@@ -30,15 +34,31 @@ def main() -> None:
     links = [1.0, 1.0, 0.9]
     path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=1000))
     mat = Material(gravity=9.81)
+    n = path.samples
+    # 1a. inverse dynamics alone, on the same joint trajectory (q, qd, qdd from the IK)
+    a1, a2, a3 = links
+    geo = path_geometry(path)
+    motion = inverse_kinematics(geo, path.positions[:, 2], path.velocities[:, 2],
+                                path.accelerations[:, 2], a1, a2, a3, mat.elbow)
+    ev = evaluate(path, links, mat)
+    arm = mat.arm(links)
+    ne = best_time(lambda: newton_euler(motion, a1, a2, a3, mat.mass_per_length,
+                                        mat.radius, mat.gravity), 50)
+    loop = best_time(lambda: rnea_torques(arm, ev.q[0], ev.qd[0], ev.qdd[0]), 10)
+    print(f'inverse dynamics, N = {n} samples of one joint trajectory (best of several runs)')
+    print(f'  Python loop over pinocchio.rnea (baseline): {n / loop:10.0f} samples/s')
+    print(f'  vectorised Newton-Euler                   : {n / ne:10.0f} samples/s   '
+          f'ratio {loop / ne:6.1f}x (goal >= 10x)')
+    # 1b. the whole evaluation: IK + dynamics + checks, both ways (the IK is the same
+    # vectorised code in both, so this ratio is bounded by its share)
     ours = best_time(lambda: evaluate(path, links, mat), 20)
     grad = best_time(lambda: evaluate(path, links, mat, gradient=True), 10)
     base = best_time(lambda: evaluate(path, links, mat, backend='pinocchio'), 5)
-    n = path.samples
-    print(f'torques, N = {n} samples (IK + inverse dynamics, best of several runs)')
-    print(f'  pinocchio.rnea loop (baseline): {n / base:12.0f} samples/s')
-    print(f'  vectorised Newton-Euler       : {n / ours:12.0f} samples/s   '
-          f'ratio {base / ours:6.1f}x (goal >= 10x)')
-    print(f'  vectorised, with exact d/da   : {n / grad:12.0f} samples/s   '
+    print('whole evaluation (reach checks, IK, dynamics), same arm and path')
+    print(f'  IK + pinocchio.rnea loop (baseline)       : {n / base:10.0f} samples/s')
+    print(f'  IK + vectorised Newton-Euler              : {n / ours:10.0f} samples/s   '
+          f'ratio {base / ours:6.1f}x')
+    print(f'  the same, with the exact d/da             : {n / grad:10.0f} samples/s   '
           f'ratio {base / grad:6.1f}x')
 
     spec = PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=100)

@@ -4,14 +4,16 @@
    optimisation in-process (goal: <= 3x), for slsqp and global;
 2. torque-profile round trips per second (candidate out, profile back), one at a time
    and in batches of 100;
-3. the same global run with and without recording (goal: <= 10 % slower), and the
-   recording's bytes per evaluation.
+3. the same global run not recorded, recorded without and with the joint-state stream
+   (goal: <= 10 % slower), and the recording's bytes per evaluation.
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
+import statistics
 import subprocess
 import tempfile
 import time
@@ -34,6 +36,8 @@ from dimopt_ros.interfaces import (LATCHED_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES
 from dimopt_ros.recording.reader import is_finished  # noqa: E402
 
 PATH = dict(start=[1.5, 0.0, 1.0], goal=[1.5, 1.0, 1.0], duration=1.0, samples=100)
+WARM_UPS = itertools.count()
+REPEAT = 5
 
 
 class Probe:
@@ -80,6 +84,7 @@ def graph(probe: Probe, stream: bool = True, **optimizer):
     try:
         probe.spin_until(lambda: probe.request.get_subscription_count() and
                          probe.cands.get_subscription_count() >= 1)
+        probe.run(f'warm-up-{next(WARM_UPS)}', 'slsqp')   # first matching, first imports
         yield
     finally:
         stop_processes(procs)
@@ -93,11 +98,17 @@ def main() -> None:
     try:
         with graph(probe, record=False):
             print('one optimisation (N = 100), through the graph (not recorded) vs in-process')
+            print(f'  (median of {REPEAT} runs each, after a warm-up run)')
             for method in ('slsqp', 'global'):
-                t0 = time.perf_counter()
-                local = Case(spec, Material(), SearchSettings(method=method)).solve()
-                t_local = time.perf_counter() - t0
-                t_graph, r = probe.run(f'bench-{method}', method)
+                case = Case(spec, Material(), SearchSettings(method=method))
+                local, times = None, []
+                for _ in range(REPEAT):
+                    t0 = time.perf_counter()
+                    local = case.solve()
+                    times.append(time.perf_counter() - t0)
+                t_local = statistics.median(times)
+                runs = [probe.run(f'bench-{method}-{i}', method) for i in range(REPEAT)]
+                t_graph, r = statistics.median(t for t, _ in runs), runs[-1][1]
                 same = max(abs(a - b) for a, b in zip(r.links, local.links)) < 1e-6
                 print(f'  {method:6s}: in-process {t_local * 1e3:8.1f} ms, graph '
                       f'{t_graph * 1e3:8.1f} ms, ratio {t_graph / t_local:6.1f}x '
@@ -115,21 +126,25 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 print(f'  torque-profile round trips, batches of {batch:3d}: '
                       f'{total / dt:8.0f} /s')
-        print('\nrecording (global, N = 100; best of 3 runs each)')
-        for stream in (True, False):
-            times = {}
-            for record in (False, True):
-                extra = {'bag_dir': bags} if record else {}
-                with graph(probe, stream=stream, record=record, **extra):
-                    runs = [probe.run(f'{stream}-{record}-{i}', 'global') for i in range(3)]
-                times[record] = min(t for t, _ in runs)
-                if record:
-                    size = os.path.getsize(runs[-1][1].recording)
-                    n = runs[-1][1].evaluations
-            print(f'  joint-state stream {"on " if stream else "off"}: without '
-                  f'{times[False] * 1e3:7.1f} ms, with {times[True] * 1e3:7.1f} ms: '
-                  f'{(times[True] / times[False] - 1) * 100:+6.1f} % (goal <= +10 %); '
-                  f'{size / n:7.0f} bytes per evaluation')
+        print(f'\nrecording (global, N = 100; median of {REPEAT} runs each, after a warm-up)')
+        rows = (('not recorded (the baseline)', {'record': False}),
+                ('recorded, without the joint-state stream',
+                 {'record': True, 'record_joint_states': False, 'bag_dir': bags}),
+                ('recorded, with the joint-state stream',
+                 {'record': True, 'record_joint_states': True, 'bag_dir': bags}))
+        base = None
+        for k, (label, params) in enumerate(rows):
+            with graph(probe, **params):
+                runs = [probe.run(f'rec{k}-{i}', 'global') for i in range(REPEAT)]
+            t = statistics.median(t for t, _ in runs)
+            if base is None:
+                base = t
+                print(f'  {label:42s}: {t * 1e3:7.1f} ms')
+                continue
+            r = runs[-1][1]
+            print(f'  {label:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
+                  f'(goal <= +10 %); {os.path.getsize(r.recording) / r.evaluations:7.0f} '
+                  f'bytes per evaluation')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()

@@ -5,6 +5,7 @@
 """
 from __future__ import annotations
 
+import array
 import json
 from typing import Iterable, Optional
 
@@ -15,7 +16,6 @@ from dimopt_msgs.msg import (CartesianPath, DesignCandidate, EvaluatedDesign,
                              OptimizationStatus, TorqueProfile)
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path as NavPath
-from sensor_msgs.msg import JointState
 
 from .core.errors import InvalidParameterError
 from .core.evaluate import Evaluation, Material
@@ -133,22 +133,28 @@ def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
 
 
 # -- torque profiles --------------------------------------------------------------------
+def _doubles(a) -> array.array:
+    """A float64[] field's value: array.array takes the buffer as it is (the generated
+    setters check a list or a numpy array element by element in Python)."""
+    return array.array('d', np.ascontiguousarray(a, dtype=float).tobytes())
+
+
 def profile_to_msg(ev: Evaluation, i: int, candidate: DesignCandidate, path_id: str,
                    evaluator: str, objective_value: float) -> TorqueProfile:
     msg = TorqueProfile(run_id=candidate.run_id, candidate_id=candidate.candidate_id,
                         path_id=path_id, evaluator=evaluator,
                         link_lengths=ev.links[i], feasible=bool(ev.feasible[i]),
                         reason=ev.reasons[i])
-    msg.times = ev.times
+    msg.times = _doubles(ev.times)
     if ev.feasible[i]:
-        msg.positions = ev.q[i].ravel()
-        msg.velocities = ev.qd[i].ravel()
-        msg.accelerations = ev.qdd[i].ravel()
-        msg.torques = ev.tau[i].ravel()
+        msg.positions = _doubles(ev.q[i])
+        msg.velocities = _doubles(ev.qd[i])
+        msg.accelerations = _doubles(ev.qdd[i])
+        msg.torques = _doubles(ev.tau[i])
         msg.objective = float(objective_value)
         if ev.dtau is not None:
-            msg.torque_jacobian = ev.dtau[i].ravel()
-            msg.velocity_jacobian = ev.dqd[i].ravel()
+            msg.torque_jacobian = _doubles(ev.dtau[i])
+            msg.velocity_jacobian = _doubles(ev.dqd[i])
     return msg
 
 
@@ -218,21 +224,47 @@ def header_frame_id(cdr: bytes) -> str:
     return cdr[16:16 + max(0, n - 1)].decode('utf-8', 'replace')
 
 
-def joint_states(profile: TorqueProfile, stamp: float) -> list[JointState]:
-    """One JointState per sample (position, velocity, effort = torque), stamped
-    ``stamp`` + the sample time."""
+def _cdr_string(buf: bytearray, text: str) -> None:
+    data = text.encode('utf-8') + b'\0'
+    _cdr_align(buf, 4)
+    buf += len(data).to_bytes(4, 'little') + data
+
+
+def _cdr_align(buf: bytearray, n: int) -> None:
+    """Pad to a multiple of ``n`` counted from the end of the 4-byte encapsulation."""
+    buf += b'\0' * (-(len(buf) - 4) % n)
+
+
+def joint_state_cdr(profile: TorqueProfile, stamp: float) -> list[bytes]:
+    """The joint-state stream of a profile: one sensor_msgs/JointState per sample
+    (position, velocity, effort = torque), stamped ``stamp`` + the sample time, with
+    ``header.frame_id`` = ``<run id>/<candidate id>``; serialised (CDR, little endian) to
+    be published as they are. Every message of a profile has the same layout, so one
+    template is filled for all samples at once."""
     n = len(profile.times)
-    pos = np.asarray(profile.positions).reshape(n, 3)
-    vel = np.asarray(profile.velocities).reshape(n, 3)
-    eff = np.asarray(profile.torques).reshape(n, 3)
-    out = []
-    for k in range(n):
-        js = JointState(name=list(JOINT_NAMES), position=pos[k].tolist(),
-                        velocity=vel[k].tolist(), effort=eff[k].tolist())
-        js.header.stamp = time_to_msg(stamp + float(profile.times[k]))
-        js.header.frame_id = f'{profile.run_id}/{profile.candidate_id}'
-        out.append(js)
-    return out
+    buf = bytearray(b'\0\x01\0\0') + bytes(8)         # encapsulation; stamp sec, nanosec
+    _cdr_string(buf, f'{profile.run_id}/{profile.candidate_id}')
+    _cdr_align(buf, 4)
+    buf += len(JOINT_NAMES).to_bytes(4, 'little')
+    for name in JOINT_NAMES:
+        _cdr_string(buf, name)
+    offsets = []
+    for _field in ('position', 'velocity', 'effort'):
+        _cdr_align(buf, 4)
+        buf += (3).to_bytes(4, 'little')
+        _cdr_align(buf, 8)
+        offsets.append(len(buf))
+        buf += bytes(24)
+    rows = np.tile(np.frombuffer(bytes(buf), dtype=np.uint8), (n, 1))
+    t = stamp + np.asarray(profile.times, dtype=float)
+    sec = np.floor(t)
+    nsec = np.minimum(np.round((t - sec) * 1e9), 999_999_999)
+    rows[:, 4:8] = sec.astype('<i4')[:, None].view(np.uint8)
+    rows[:, 8:12] = nsec.astype('<u4')[:, None].view(np.uint8)
+    for off, name in zip(offsets, ('positions', 'velocities', 'torques')):
+        values = np.asarray(getattr(profile, name), dtype='<f8').reshape(n, 3)
+        rows[:, off:off + 24] = values.view(np.uint8)
+    return [r.tobytes() for r in rows]
 
 
 # -- status and result ------------------------------------------------------------------

@@ -20,7 +20,7 @@ from dimopt_msgs.msg import TorqueProfile
 
 from .conversions import candidate_to_msg, evaluation_from_profiles
 from .core.errors import DimoptError, EvaluationError
-from .core.evaluate import Evaluation, Material
+from .core.evaluate import Evaluation, Material, stack_evaluations
 
 
 class GraphEvaluator:
@@ -32,7 +32,7 @@ class GraphEvaluator:
         self._evaluators = evaluators          # () -> names of live dynamics nodes
         self.timeout, self.retries = timeout, retries
         self._cond = threading.Condition()
-        self._pending: dict = {}               # candidate id -> TorqueProfile or None
+        self._pending: dict = {}               # candidate id -> its Evaluation or None
         self._sent: dict = {}                  # candidate id -> (links, gradient)
         self._next_id = 0
         self._rr = 0
@@ -58,11 +58,11 @@ class GraphEvaluator:
                 self.ignored['mismatched'] += 1
                 return
             try:
-                evaluation_from_profiles(links, [msg], gradient)
+                answer = evaluation_from_profiles(links[None, :], [msg], gradient)
             except DimoptError:
                 self.ignored['malformed'] += 1
                 return
-            self._pending[msg.candidate_id] = msg
+            self._pending[msg.candidate_id] = answer
             self.counts[msg.evaluator] += 1
             self._suspect.discard(msg.evaluator)
             self._cond.notify_all()
@@ -72,8 +72,7 @@ class GraphEvaluator:
             self.cancelled = True
             self._cond.notify_all()
 
-    def _assign(self, avoid: str = '') -> str:
-        names = sorted(self._evaluators())
+    def _assign(self, names: list, avoid: str = '') -> str:
         live = [n for n in names if n not in self._suspect] or names
         choices = [n for n in live if n != avoid] or live
         if not choices:
@@ -90,8 +89,9 @@ class GraphEvaluator:
             for cid, L in zip(ids, links):
                 self._pending[cid] = None
                 self._sent[cid] = (L.copy(), gradient)
+        names = sorted(self._evaluators())      # a graph query: once per batch
         for cid, L in zip(ids, links):
-            sent[cid] = self._send(cid, L, gradient, '')
+            sent[cid] = self._send(cid, L, gradient, names, '')
         for attempt in range(self.retries + 1):
             deadline = time.monotonic() + self.timeout
             with self._cond:
@@ -113,19 +113,20 @@ class GraphEvaluator:
                     f'no answer for {len(missing)} of {len(ids)} candidates after '
                     f'{self.retries} re-sends ({self.timeout:g} s timeout each): is a '
                     f'dynamics_node running on this ROS_DOMAIN_ID?')
+            names = sorted(self._evaluators())
             for c in missing:
-                sent[c] = self._send(c, links[ids.index(c)], gradient, sent[c])
+                sent[c] = self._send(c, links[ids.index(c)], gradient, names, sent[c])
         with self._cond:
-            profiles = [self._pending.pop(c) for c in ids]
+            answers = [self._pending.pop(c) for c in ids]
             for c in ids:
                 del self._sent[c]
         try:
-            return evaluation_from_profiles(links, profiles, gradient)
+            return stack_evaluations(links, answers)
         except DimoptError as e:
-            raise EvaluationError(f'malformed torque profile: {e}') from e
+            raise EvaluationError(f'torque profiles of one batch disagree: {e}') from e
 
-    def _send(self, cid: int, links, gradient: bool, avoid: str) -> str:
-        name = self._assign(avoid)
+    def _send(self, cid: int, links, gradient: bool, names: list, avoid: str) -> str:
+        name = self._assign(names, avoid)
         self._publish(candidate_to_msg(self.run_id, cid, links, self.material, self.path_id,
                                        name, gradient))
         return name

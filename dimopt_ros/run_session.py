@@ -46,6 +46,8 @@ PARAMETERS = (
     ('autostart', False, 'start one run as soon as the path is in', None, None),
     ('run_id', '', 'id of the autostarted run; empty = generated', None, None),
     ('record', True, 'record every run to MCAP', None, None),
+    ('record_joint_states', True, 'record the joint-state stream too (it costs about as '
+     'much as the rest of the loop; the torque profiles hold the same samples)', None, None),
     ('bag_dir', 'bags', 'folder of the recordings', None, None))
 
 

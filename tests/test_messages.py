@@ -113,25 +113,49 @@ def test_malformed_profiles_are_refused_naming_the_field(field, value):
     assert e.value.field == field
 
 
-def test_joint_states_carry_the_torques_in_effort():
+def _stream(run_id='r', candidate=1, stamp=50.0):
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
     path = _path()
     ev = evaluate(path, [1.0, 1.0, 0.9], Material(gravity=9.81))
-    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg('r', 1, ev.links[0], Material()),
-                            'p', '/dyn', 1.0)
-    states = cv.joint_states(msg, 50.0)
+    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg(run_id, candidate, ev.links[0],
+                                                       Material()), 'p', '/dyn', 1.0)
+    cdr = cv.joint_state_cdr(msg, stamp)
+    return ev, cdr, [deserialize_message(b, JointState) for b in cdr]
+
+
+def test_joint_states_carry_the_torques_in_effort():
+    ev, _, states = _stream()
     assert len(states) == 21 and list(states[0].name) == ['joint1', 'joint2', 'joint3']
     np.testing.assert_array_equal([s.effort for s in states], ev.tau[0])
+    np.testing.assert_array_equal([s.position for s in states], ev.q[0])
+    np.testing.assert_array_equal([s.velocity for s in states], ev.qd[0])
+    for s, t in zip(states, ev.times):
+        assert s.header.stamp == cv.time_to_msg(50.0 + t)
     assert cv.time_from_msg(states[-1].header.stamp) == pytest.approx(51.0)
 
 
+@pytest.mark.parametrize('run_id', ['r', 'run-7', 'a-run-id-of-odd-length', 'é'])
+def test_joint_state_bytes_are_what_rclpy_serialises(run_id):
+    """The stream is serialised by our own code; rclpy's serialisation of the decoded
+    message must give the same bytes, for frame ids of every alignment, but for the
+    padding (rclpy leaves it uninitialised; ours is zero)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    _, cdr, states = _stream(run_id, 12345, 1.7)
+    for b, js in zip(cdr, states):
+        theirs = serialize_message(js)
+        assert len(theirs) == len(b)
+        assert deserialize_message(theirs, JointState) == js
+        differ = [i for i, (x, y) in enumerate(zip(b, theirs)) if x != y]
+        assert all(b[i] == 0 for i in differ)          # only padding may differ
+        assert js.header.frame_id == f'{run_id}/12345'
+
+
 def test_frame_id_is_read_from_the_cdr_bytes():
-    from rclpy.serialization import serialize_message
-    path = _path()
-    ev = evaluate(path, [1.0, 1.0, 0.9], Material())
-    msg = cv.profile_to_msg(ev, 0, cv.candidate_to_msg('run-7', 3, ev.links[0], Material()),
-                            'p', '/dyn', 1.0)
-    for js in cv.joint_states(msg, 0.0)[:3]:
-        assert cv.header_frame_id(serialize_message(js)) == 'run-7/3'
+    _, cdr, _ = _stream('run-7', 3)
+    for b in cdr[:3]:
+        assert cv.header_frame_id(b) == 'run-7/3'
     assert cv.header_frame_id(b'') == ''
 
 

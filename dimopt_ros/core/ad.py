@@ -30,44 +30,57 @@ class Dual:
         return cls(v, d)
 
     def __neg__(self) -> 'Dual':
-        return Dual(-self.v, -self.d)
+        return _dual(-self.v, -self.d)
 
     def __add__(self, other) -> 'Dual':
-        if isinstance(other, Dual):
-            return Dual(self.v + other.v, self.d + other.d)
-        o = np.asarray(other)
-        return Dual(self.v + o, np.broadcast_to(self.d, np.broadcast_shapes(
-            self.v.shape, o.shape) + self.d.shape[-1:]))
+        if type(other) is Dual:
+            return _dual(self.v + other.v, self.d + other.d)
+        v = self.v + other
+        if v.shape == self.v.shape:
+            return _dual(v, self.d)
+        return _dual(v, np.broadcast_to(self.d, v.shape + self.d.shape[-1:]))
 
     __radd__ = __add__
 
     def __sub__(self, other) -> 'Dual':
+        if type(other) is Dual:
+            return _dual(self.v - other.v, self.d - other.d)
         return self + (-other)
 
     def __rsub__(self, other) -> 'Dual':
         return (-self) + other
 
     def __mul__(self, other) -> 'Dual':
-        if isinstance(other, Dual):
-            return Dual(self.v * other.v,
-                        self.d * other.v[..., None] + self.v[..., None] * other.d)
+        if type(other) is Dual:
+            return _dual(self.v * other.v,
+                         self.d * other.v[..., None] + self.v[..., None] * other.d)
+        if type(other) is float or type(other) is int:
+            return _dual(self.v * other, self.d * other)
         o = np.asarray(other)
-        return Dual(self.v * o, self.d * o[..., None])
+        return _dual(self.v * o, self.d * o[..., None])
 
     __rmul__ = __mul__
 
     def __truediv__(self, other) -> 'Dual':
-        if isinstance(other, Dual):
+        if type(other) is Dual:
             inv = 1.0 / other.v
             v = self.v * inv
-            return Dual(v, (self.d - v[..., None] * other.d) * inv[..., None])
+            return _dual(v, (self.d - v[..., None] * other.d) * inv[..., None])
         o = np.asarray(other)
-        return Dual(self.v / o, self.d / o[..., None])
+        return _dual(self.v / o, self.d / o[..., None])
 
     def __rtruediv__(self, other) -> 'Dual':
         inv = 1.0 / self.v
         v = np.asarray(other) * inv
-        return Dual(v, -self.d * (v * inv)[..., None])
+        return _dual(v, -self.d * (v * inv)[..., None])
+
+
+def _dual(v, d) -> Dual:
+    """A dual from arrays already of the right types (no checks: internal use)."""
+    out = Dual.__new__(Dual)
+    out.v = v
+    out.d = d
+    return out
 
 
 def value(x):
@@ -75,16 +88,9 @@ def value(x):
     return x.v if isinstance(x, Dual) else x
 
 
-def deriv(x, shape, count: int):
-    """The derivative part of ``x`` broadcast to ``shape + (count,)`` (zeros if constant)."""
-    if isinstance(x, Dual):
-        return np.broadcast_to(x.d, tuple(shape) + (count,))
-    return np.zeros(tuple(shape) + (count,))
-
-
 def _unary(x, f, df):
     if isinstance(x, Dual):
-        return Dual(f(x.v), x.d * df(x.v)[..., None])
+        return _dual(f(x.v), x.d * df(x.v)[..., None])
     return f(x)
 
 
@@ -99,7 +105,7 @@ def cos(x):
 def sqrt(x):
     if isinstance(x, Dual):
         r = np.sqrt(x.v)
-        return Dual(r, x.d * (0.5 / r)[..., None])
+        return _dual(r, x.d * (0.5 / r)[..., None])
     return np.sqrt(x)
 
 

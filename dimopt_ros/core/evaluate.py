@@ -109,17 +109,50 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
                        material.gravity)
 
     def stack(comps):
-        return np.stack([np.broadcast_to(ad.value(c), (D, N)) for c in comps], axis=-1)
+        out = np.empty((D, N, 3))
+        for i, c in enumerate(comps):
+            out[:, :, i] = ad.value(c)
+        return out
 
     def jac(comps):
-        return np.stack([ad.deriv(c, (D, N), 3) for c in comps], axis=-2)
+        out = np.zeros((D, N, 3, 3))
+        for i, c in enumerate(comps):
+            if isinstance(c, ad.Dual):
+                out[:, :, i, :] = c.d
+        return out
 
     out = dict(q=stack(motion.q), qd=stack(motion.qd), qdd=stack(motion.qdd), tau=stack(tau),
                dqd=jac(motion.qd) if gradient else None, dtau=jac(tau) if gradient else None)
-    for arr in out.values():
-        if arr is not None:
-            arr[~feasible] = 0.0
+    if not feasible.all():
+        for arr in out.values():
+            if arr is not None:
+                arr[~feasible] = 0.0
     return Evaluation(links, path.times, feasible=feasible, reasons=reasons, **out)
+
+
+def stack_evaluations(links, parts) -> Evaluation:
+    """One :class:`Evaluation` of D designs ``links`` (D x 3) from D single-design ones
+    (those of infeasible designs may hold no samples); their times must agree."""
+    parts = list(parts)
+    feasible = np.array([bool(p.feasible[0]) for p in parts], dtype=bool)
+    ref = next((p for p in parts if p.feasible[0]), parts[0])
+    shape = (len(parts), ref.times.shape[0])
+    for p in parts:
+        if p.feasible[0] and not np.array_equal(p.times, ref.times):
+            raise InvalidParameterError('times', p.times.shape[0],
+                                        'evaluations of one batch must share their times')
+
+    def join(name):
+        if getattr(ref, name) is None:
+            return None
+        out = np.zeros(shape + getattr(ref, name).shape[2:])
+        for i in np.flatnonzero(feasible):
+            out[i] = getattr(parts[i], name)[0]
+        return out
+
+    return Evaluation(np.asarray(links, dtype=float), ref.times, join('q'), join('qd'),
+                      join('qdd'), join('tau'), join('dqd'), join('dtau'), feasible,
+                      tuple(p.reasons[0] for p in parts))
 
 
 def _evaluate_pinocchio(path, geo, links, material, feasible, reasons) -> Evaluation:

@@ -12,6 +12,7 @@ N samples; every result component has shape (D, N) (or broadcasts to it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +33,7 @@ class JointMotion:
     q: tuple
     qd: tuple
     qdd: tuple
+    trig: Optional[tuple] = None     # (cos q2, sin q2, cos q23, sin q23) when known
 
 
 @dataclass(frozen=True)
@@ -154,7 +156,7 @@ def inverse_kinematics(geo: PathGeometry, z, zd, zdd, a1, a2, a3, elbow: str) ->
     q1 = np.broadcast_to(geo.q1, shape)
     return JointMotion((q1, q2, q3),
                        (np.broadcast_to(geo.q1d, shape), q2d, q3d),
-                       (np.broadcast_to(geo.q1dd, shape), q2dd, q3dd))
+                       (np.broadcast_to(geo.q1dd, shape), q2dd, q3dd), (c2, s2, c23, s23))
 
 
 def forward_kinematics(q: NDArray[np.float64], links) -> NDArray[np.float64]:

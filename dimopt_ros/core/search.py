@@ -161,8 +161,9 @@ class Problem:
         self.evaluations = 0
         self.batches = 0
         self.nvar = 3 if settings.optimize_a1 else 2
-        d_far, d_near, _, _ = segment_distances(path, settings.a1)
-        self.d_far, self.d_near = d_far, d_near
+        self._distances = segment_distances(path, settings.a1)
+        self.d_far, self.d_near = self._distances[:2]
+        self._cons: Optional[tuple] = None     # (x, g, jacobian) of the last design
         self._scale: Optional[float] = None
         self._last: Optional[tuple] = None     # (x, value, gradient) of the last design
 
@@ -175,9 +176,12 @@ class Problem:
 
     def constraints(self, x) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``g (3,) >= 0`` and its jacobian (3, nvar), in units of d_far."""
-        L = self.links(x)[0]
-        a1, a2, a3 = L
-        d_far, d_near, dfar, dnear = segment_distances(self.path, a1)
+        x = np.asarray(x, dtype=float)
+        if self._cons is not None and np.array_equal(self._cons[0], x):
+            return self._cons[1], self._cons[2]
+        a1, a2, a3 = self.links(x)[0]
+        d_far, d_near, dfar, dnear = (self._distances if self.nvar == 2 else
+                                      segment_distances(self.path, a1))
         m = self.margin
         g = np.array([(1 - m) * (a2 + a3) - d_far,
                       d_near - (a2 - a3) - m * (a2 + a3),
@@ -187,7 +191,8 @@ class Problem:
                         [dnear, 1 - m, -1 - m]])
         if self.nvar == 2:
             jac = jac[:, 1:]
-        return g / self.d_far, jac / self.d_far
+        self._cons = (x.copy(), g / self.d_far, jac / self.d_far)
+        return self._cons[1], self._cons[2]
 
     def bounds(self) -> list[tuple[float, float]]:
         hi = self.settings.max_reach_factor * self.d_far
@@ -374,17 +379,11 @@ def grid_candidates(problem: Problem) -> NDArray[np.float64]:
 def _basins(X, vals, G, count) -> list[int]:
     """Indices of the best grid points that are no worse than their grid neighbours."""
     grid = vals[:G * G].reshape(G, G)
-    minima = []
-    for i in range(G):
-        for j in range(G):
-            v = grid[i, j]
-            if not math.isfinite(v):
-                continue
-            nb = grid[max(0, i - 1):i + 2, max(0, j - 1):j + 2]
-            if v <= np.min(nb):
-                minima.append((v, i * G + j))
-    minima.sort()
-    picks = [k for _, k in minima[:count]]
+    padded = np.pad(grid, 1, constant_values=np.inf)
+    lowest = np.min([padded[1 + di:1 + di + G, 1 + dj:1 + dj + G]
+                     for di in (-1, 0, 1) for dj in (-1, 0, 1)], axis=0)
+    keys = np.flatnonzero((np.isfinite(grid) & (grid <= lowest)).ravel())
+    picks = [int(k) for k in keys[np.argsort(grid.ravel()[keys], kind='stable')][:count]]
     best = int(np.argmin(vals))
     if best not in picks:
         picks = [best] + picks[:count - 1]

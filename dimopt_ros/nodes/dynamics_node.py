@@ -4,21 +4,25 @@ Subscribes to ``dimopt/path`` (dimopt_msgs/CartesianPath, latched), ``dimopt/pat
 (nav_msgs/Path from any planner; times from the pose stamps) and ``dimopt/candidates``.
 For each candidate meant for it (``evaluator`` empty or this node's name) it publishes one
 ``dimopt/torque_profiles`` message (whole trajectory, objective, feasibility and reason)
-and, if ``stream_joint_states``, the samples as sensor_msgs/JointState on
-``dimopt/joint_states`` (effort = torque). Malformed input is rejected with a logged
-reason and counted per kind; the node keeps serving.
+and, if ``stream_joint_states`` and someone subscribes, the samples as
+sensor_msgs/JointState on ``dimopt/joint_states`` (effort = torque). Candidates that
+arrive together (a batch) are evaluated together, in one vectorised call per path and
+material. Malformed input is rejected with a logged reason and counted per kind; the
+node keeps serving.
 """
 from __future__ import annotations
 
 import sys
 from collections import Counter, OrderedDict
 
+import numpy as np
+
 from dimopt_msgs.msg import CartesianPath, DesignCandidate, TorqueProfile
 from nav_msgs.msg import Path as NavPath
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..conversions import (candidate_from_msg, infeasible_profile, joint_states,
+from ..conversions import (candidate_from_msg, infeasible_profile, joint_state_cdr,
                            path_from_msg, path_from_nav, profile_to_msg)
 from ..core.errors import DimoptError
 from ..core.evaluate import evaluate
@@ -26,14 +30,15 @@ from ..core.objective import objective
 from ..interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_JOINT_STATES,
                           TOPIC_PATH, TOPIC_PATH_INPUT, TOPIC_PROFILES, WORK_QOS)
 from ..params import declare
-from .runner import run_node
+from .runner import run_node, take_queued
 
 
 class DynamicsNode(Node):
     def __init__(self) -> None:
         super().__init__('dynamics_node')
         self._stream = declare(self, 'stream_joint_states', True,
-                               'publish every sample as sensor_msgs/JointState')
+                               'publish every sample as sensor_msgs/JointState '
+                               '(when someone subscribes)')
         self._keep = declare(self, 'max_paths', 8, 'paths kept for candidates to name',
                              1, 1000)
         self.name = self.get_fully_qualified_name()
@@ -43,8 +48,8 @@ class DynamicsNode(Node):
         self.served = 0
         self.create_subscription(CartesianPath, TOPIC_PATH, self._on_path, LATCHED_QOS)
         self.create_subscription(NavPath, TOPIC_PATH_INPUT, self._on_nav_path, 10)
-        self.create_subscription(DesignCandidate, TOPIC_CANDIDATES, self._on_candidate,
-                                 WORK_QOS)
+        self._candidates = self.create_subscription(DesignCandidate, TOPIC_CANDIDATES,
+                                                    self._on_candidate, WORK_QOS)
         self._profiles = self.create_publisher(TorqueProfile, TOPIC_PROFILES, WORK_QOS)
         self._states = self.create_publisher(JointState, TOPIC_JOINT_STATES, STREAM_QOS)
 
@@ -72,29 +77,46 @@ class DynamicsNode(Node):
             self._reject('path', f'nav_msgs/Path: {e}')
 
     def _on_candidate(self, msg: DesignCandidate) -> None:
-        if msg.evaluator and msg.evaluator != self.name:
-            return
-        path_id = msg.path_id or self.latest
-        path = self.paths.get(path_id) if path_id else None
-        if path is None:
-            self._reject('candidate', f'candidate {msg.run_id}/{msg.candidate_id}: '
-                         f'unknown path {msg.path_id!r}')
-            return
+        batches: dict = {}        # (path id, material, gradient) -> [(candidate, links)]
+        for m in [msg] + take_queued(self._candidates):
+            if m.evaluator and m.evaluator != self.name:
+                continue
+            path_id = m.path_id or self.latest
+            if path_id not in self.paths:
+                self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: '
+                             f'unknown path {m.path_id!r}')
+                continue
+            try:
+                links, material = candidate_from_msg(m)
+            except DimoptError as e:
+                self._refuse(m, path_id, str(e))
+                continue
+            batches.setdefault((path_id, material, m.want_gradient), []).append((m, links))
+        for (path_id, material, gradient), items in batches.items():
+            self._serve(path_id, material, gradient, items)
+
+    def _refuse(self, m: DesignCandidate, path_id: str, reason: str) -> None:
+        self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: {reason}')
+        self._profiles.publish(infeasible_profile(m, path_id, self.name, reason))
+
+    def _serve(self, path_id: str, material, gradient: bool, items: list) -> None:
         try:
-            links, material = candidate_from_msg(msg)
-            ev = evaluate(path, links, material, gradient=msg.want_gradient)
+            ev = evaluate(self.paths[path_id], np.array([links for _, links in items]),
+                          material, gradient=gradient)
         except DimoptError as e:
-            self._reject('candidate', f'candidate {msg.run_id}/{msg.candidate_id}: {e}')
-            self._profiles.publish(infeasible_profile(msg, path_id, self.name, str(e)))
+            for m, _ in items:
+                self._refuse(m, path_id, str(e))
             return
-        value, _ = objective('effort', ev.times, ev.tau, ev.qd)
-        profile = profile_to_msg(ev, 0, msg, path_id, self.name, float(value[0]))
-        self._profiles.publish(profile)
-        self.served += 1
-        if self._stream and profile.feasible:
-            stamp = self.get_clock().now().nanoseconds * 1e-9
-            for js in joint_states(profile, stamp):
-                self._states.publish(js)
+        values, _ = objective('effort', ev.times, ev.tau, ev.qd)
+        stream = self._stream and self._states.get_subscription_count() > 0
+        stamp = self.get_clock().now().nanoseconds * 1e-9
+        for i, (m, _) in enumerate(items):
+            profile = profile_to_msg(ev, i, m, path_id, self.name, float(values[i]))
+            self._profiles.publish(profile)
+            self.served += 1
+            if stream and profile.feasible:
+                for data in joint_state_cdr(profile, stamp):
+                    self._states.publish(data)
 
 
 def main(args=None) -> int:

@@ -27,7 +27,7 @@ from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
-from .runner import run_node
+from .runner import run_node, take_queued
 
 
 class OptimizerNode(Node):
@@ -46,18 +46,24 @@ class OptimizerNode(Node):
         self._pubs = {k: self.create_publisher(*TOPICS[k])
                       for k in ('candidates', 'status', 'result')}
         self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
-        recording = self.get_parameter('record').value
+        record = {'path', 'profiles'}
+        if self.get_parameter('record').value:   # what the optimiser does not send itself
+            record |= {'result'} | ({'joint_states'} if self.get_parameter(
+                'record_joint_states').value else set())
         self._subs = {k: self.create_subscription(
             cls, topic, lambda data, k=k: self._on_raw(k, data),
             qos if k == 'path' else RECORD_QOS, raw=True)
-            for k, (cls, topic, qos) in TOPICS.items()
-            if k in ('path', 'profiles') or (recording and k in ('joint_states', 'result'))}
+            for k, (cls, topic, qos) in TOPICS.items() if k in record}
         self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
         if self.get_parameter('autostart').value:
             self.start_run(self.get_parameter('run_id').value)
 
     def _on_raw(self, key: str, data: bytes) -> None:
         """Every subscription is raw: the bytes are recorded as DDS delivered them."""
+        for d in [data] + take_queued(self._subs[key]):
+            self._take(key, d)
+
+    def _take(self, key: str, data: bytes) -> None:
         self.received[key] += 1
         if key == 'joint_states':      # high rate: only its header is read
             msg = header_frame_id(data)

@@ -45,3 +45,17 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def take_queued(sub, limit: int = 1000) -> list:
+    """Messages already waiting on subscription ``sub``, taken at once (at most
+    ``limit``): the executor hands a callback one message per wake-up, which costs far
+    more than the message, so a callback of a busy topic empties the queue itself."""
+    out = []
+    with sub.handle:
+        while len(out) < limit:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                break
+            out.append(got[0])
+    return out

@@ -8,14 +8,18 @@ records what it hears on the wire); channel metadata ``offered_qos_profiles``
 and ``topic_type_hash``; log times monotonic per channel; zstd-compressed chunks; a
 ``rosbag2`` metadata record and the run's own ``dimopt`` metadata records.
 
-The file is flushed after every message, so each completed chunk is on disk (in the
-kernel's hands) as soon as the writer emits it; :meth:`RunRecorder.close` always
-finishes the file (summary, footer) and is safe to call from any thread, more than once.
+Messages are queued and written by the recorder's own thread (compression and file
+writes stay off the loop's path), in the order they were queued, with the time they were
+queued as log time. The file is flushed after every write, so each completed chunk is on
+disk (in the kernel's hands) as soon as the writer emits it; :meth:`RunRecorder.close`
+writes what is still queued and always finishes the file (summary, footer); it is safe
+to call from any thread, more than once.
 """
 from __future__ import annotations
 
 import json
 import os
+import queue
 import threading
 import time
 from typing import Optional
@@ -31,6 +35,7 @@ from .qos import qos_yaml
 from .schema import message_definition, ros_type_name, type_hash
 
 CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before compression
+COMPRESSION = CompressionType.ZSTD
 
 
 class RunRecorder:
@@ -44,9 +49,12 @@ class RunRecorder:
         except OSError as e:
             raise RecordingError(f'cannot record to {path}: {e}') from e
         self._writer = Writer(self._file, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
+                              compression=COMPRESSION)
         self._writer.start(profile='ros2', library=f'dimopt_ros {__version__}')
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()        # the writer and its tables
+        self._closing = threading.Lock()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._error: Optional[Exception] = None
         self._schemas: dict = {}
         self._channels: dict = {}      # topic -> (channel id, type name, qos yaml, hash)
         self._last: dict = {}          # channel id -> last log time [ns]
@@ -54,6 +62,9 @@ class RunRecorder:
         self.closed = False
         self.started_ns = time.time_ns()
         self._writer.add_metadata('dimopt.run', _strings(run_metadata))
+        self._thread = threading.Thread(target=self._write_loop, daemon=True,
+                                        name='recorder')
+        self._thread.start()
 
     def _channel(self, topic: str, msg_class, qos: QoSProfile) -> int:
         if topic in self._channels:
@@ -72,23 +83,48 @@ class RunRecorder:
         return cid
 
     def record(self, topic: str, msg, qos: QoSProfile, stamp_ns: Optional[int] = None) -> None:
-        """Serialise and write ``msg`` on ``topic`` (absolute topic name)."""
-        self.record_raw(topic, type(msg), serialize_message(msg), qos, stamp_ns)
+        """Queue ``msg`` on ``topic`` (absolute topic name), serialised by the writer
+        thread (so ``msg`` must not change afterwards)."""
+        self.record_raw(topic, type(msg), msg, qos, stamp_ns)
 
     def record_raw(self, topic: str, msg_class, data: bytes, qos: QoSProfile,
                    stamp_ns: Optional[int] = None) -> None:
-        """Write CDR bytes ``data`` of a ``msg_class`` message on ``topic``."""
-        with self._lock:
-            if self.closed:
-                return
-            cid = self._channel(topic, msg_class, qos)
-            now = time.time_ns() if stamp_ns is None else stamp_ns
-            now = max(now, self._last.get(cid, -1) + 1)       # monotonic per channel
-            self._last[cid] = now
-            self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
-                                     data=data, sequence=self._counts[cid])
-            self._counts[cid] += 1
-            self._file.flush()     # a completed chunk goes to the kernel at once
+        """Queue CDR bytes ``data`` of a ``msg_class`` message on ``topic``, stamped now;
+        the writer thread writes them (so the loop does not wait for compression)."""
+        if self.closed:
+            return
+        self._queue.put((topic, msg_class, data, qos,
+                         time.time_ns() if stamp_ns is None else stamp_ns))
+
+    def _write_loop(self) -> None:
+        """The writer thread: writes what is queued, in order, until the sentinel."""
+        while True:
+            items = [self._queue.get()]
+            while True:                      # everything already waiting, in one go
+                try:
+                    items.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            with self._lock:
+                for item in items:
+                    if item is None:
+                        return
+                    if self._error is None:
+                        try:
+                            self._write(*item)
+                        except Exception as e:      # noqa: BLE001 - reported by close()
+                            self._error = e
+                self._file.flush()     # a completed chunk goes to the kernel at once
+
+    def _write(self, topic: str, msg_class, data, qos: QoSProfile, now: int) -> None:
+        cid = self._channel(topic, msg_class, qos)
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            data = serialize_message(data)
+        now = max(now, self._last.get(cid, -1) + 1)       # monotonic per channel
+        self._last[cid] = now
+        self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
+                                 data=data, sequence=self._counts[cid])
+        self._counts[cid] += 1
 
     @property
     def counts(self) -> dict:
@@ -97,22 +133,28 @@ class RunRecorder:
             return {t: self._counts[c[0]] for t, c in self._channels.items()}
 
     def close(self, outcome: Optional[dict] = None) -> None:
-        """Finish the file: outcome metadata, rosbag2 metadata, summary and footer."""
-        with self._lock:
+        """Write what is queued, then finish the file: outcome metadata, rosbag2
+        metadata, summary and footer."""
+        with self._closing:
             if self.closed:
                 return
             self.closed = True
-            try:
-                ended = time.time_ns()
-                self._writer.add_metadata('dimopt.outcome', _strings(
-                    {'finished_ns': ended, **(outcome or {'outcome': 'unknown'})}))
-                self._writer.add_metadata('rosbag2', {
-                    'serialized_metadata': self._rosbag2_metadata(ended),
-                    'ROS_DISTRO': 'jazzy'})
-                self._writer.finish()
-                self._file.flush()
-            finally:
-                self._file.close()
+            self._queue.put(None)
+            self._thread.join()
+            with self._lock:
+                try:
+                    ended = time.time_ns()
+                    self._writer.add_metadata('dimopt.outcome', _strings(
+                        {'finished_ns': ended, **(outcome or {'outcome': 'unknown'})}))
+                    self._writer.add_metadata('rosbag2', {
+                        'serialized_metadata': self._rosbag2_metadata(ended),
+                        'ROS_DISTRO': 'jazzy'})
+                    self._writer.finish()
+                    self._file.flush()
+                finally:
+                    self._file.close()
+            if self._error is not None:
+                raise RecordingError(f'recording to {self.path} failed: {self._error}')
 
     def _rosbag2_metadata(self, ended: int) -> str:
         start = min(self._last.values(), default=self.started_ns)
