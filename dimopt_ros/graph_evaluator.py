@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import Counter
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 from dimopt_msgs.msg import TorqueProfile
@@ -21,6 +21,18 @@ from dimopt_msgs.msg import TorqueProfile
 from .conversions import candidate_to_msg, evaluation_from_profiles
 from .core.errors import DimoptError, EvaluationError
 from .core.evaluate import Evaluation, Material, stack_evaluations
+
+NAMES_TTL = 0.5      # [s] how long a graph query of the dynamics nodes is reused
+
+
+def dynamics_nodes(node, candidates_topic: str, profiles_topic: str) -> list:
+    """Fully qualified names of the dynamics nodes ``node`` sees: those that listen to
+    candidates and publish torque profiles (a mere listener, such as a recorder or a
+    bridge, is not one)."""
+    def names(infos):
+        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
+    return sorted(names(node.get_subscriptions_info_by_topic(candidates_topic))
+                  & names(node.get_publishers_info_by_topic(profiles_topic)))
 
 
 class GraphEvaluator:
@@ -37,6 +49,7 @@ class GraphEvaluator:
         self._next_id = 0
         self._rr = 0
         self._suspect: set = set()
+        self._seen: Optional[tuple] = None     # (monotonic time, names of dynamics nodes)
         self.counts: Counter = Counter()       # answers per dynamics node
         self.ignored: Counter = Counter()      # stale / duplicate / foreign / malformed
         self.cancelled = False
@@ -72,6 +85,14 @@ class GraphEvaluator:
             self.cancelled = True
             self._cond.notify_all()
 
+    def _names(self, fresh: bool = False) -> list:
+        """The dynamics nodes seen: a graph query, made at most every NAMES_TTL seconds
+        (and whenever an answer went missing)."""
+        now = time.monotonic()
+        if fresh or self._seen is None or now - self._seen[0] > NAMES_TTL:
+            self._seen = (now, sorted(self._evaluators()))
+        return self._seen[1]
+
     def _assign(self, names: list, avoid: str = '') -> str:
         live = [n for n in names if n not in self._suspect] or names
         choices = [n for n in live if n != avoid] or live
@@ -89,7 +110,7 @@ class GraphEvaluator:
             for cid, L in zip(ids, links):
                 self._pending[cid] = None
                 self._sent[cid] = (L.copy(), gradient)
-        names = sorted(self._evaluators())      # a graph query: once per batch
+        names = self._names()
         for cid, L in zip(ids, links):
             sent[cid] = self._send(cid, L, gradient, names, '')
         for attempt in range(self.retries + 1):
@@ -113,7 +134,7 @@ class GraphEvaluator:
                     f'no answer for {len(missing)} of {len(ids)} candidates after '
                     f'{self.retries} re-sends ({self.timeout:g} s timeout each): is a '
                     f'dynamics_node running on this ROS_DOMAIN_ID?')
-            names = sorted(self._evaluators())
+            names = self._names(fresh=True)
             for c in missing:
                 sent[c] = self._send(c, links[ids.index(c)], gradient, names, sent[c])
         with self._cond:

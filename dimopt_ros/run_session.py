@@ -24,6 +24,7 @@ from .core.evaluate import Material
 from .core.search import Problem, SearchSettings, optimize
 from .graph_evaluator import GraphEvaluator
 from .interfaces import LOOP_TOPICS
+from .recording.errors import RecordingError
 from .recording.writer import RunRecorder
 
 SEARCH = ('method', 'objective', 'margin', 'a1', 'optimize_a1', 'seed')
@@ -91,7 +92,13 @@ class RunSession:
         if self.evaluator is not None:
             self.evaluator.cancel()
         if self.recorder is not None:
-            self.recorder.close(self._outcome or {'outcome': 'interrupted', 'message': why})
+            self._close({'outcome': 'interrupted', 'message': why})
+
+    def _close(self, outcome: dict) -> None:
+        try:
+            self.recorder.close(self._outcome or outcome)
+        except RecordingError as e:
+            self.log.error(f'run {self.run_id}: {e}')
 
     # -- the worker -----------------------------------------------------------------
     def _send(self, key: str, msg) -> None:
@@ -159,5 +166,5 @@ class RunSession:
             self.path, result.history if result is not None else ()))
         if self.recorder is not None:
             self._drain()
-            self.recorder.close(self._outcome)
+            self._close(self._outcome)
         self.log.info(f'run {self.run_id} {state}: {message}')

@@ -332,3 +332,41 @@ def test_committed_example_bags_read_back():
         assert meta['outcome'] == 'succeeded'
         gravities.add(meta['settings']['gravity'])
     assert {0.0, 9.81} <= gravities
+
+
+def test_the_writer_thread_keeps_order_and_a_full_disk_is_reported(tmp_path):
+    """Messages queued from two threads are written in queue order with monotonic log
+    times per channel; a write that fails (the file's descriptor swapped for /dev/full:
+    no space left) is reported by close() as a RecordingError, not lost in the thread."""
+    import threading
+
+    from rclpy.serialization import deserialize_message
+
+    from dimopt_ros.recording.errors import RecordingError
+    good = tmp_path / 'good.mcap'
+    rec = RunRecorder(str(good), {'run_id': 'good'})
+    cands = [candidate_to_msg('good', i, [1.0, 1.0, 0.9], Material()) for i in range(400)]
+    workers = [threading.Thread(target=lambda part=part: [
+        rec.record(f'/t{part}', c, STREAM_QOS) for c in cands[part::2]]) for part in (0, 1)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    rec.close({'outcome': 'finished'})
+    seen = {'/t0': [], '/t1': []}
+    with open(good, 'rb') as f:
+        for _schema, channel, message in make_reader(f).iter_messages():
+            decoded = deserialize_message(message.data, DesignCandidate)
+            seen[channel.topic].append((message.log_time, decoded.candidate_id))
+    for part, got in enumerate(seen.values()):
+        assert [cid for _, cid in got] == list(range(part, 400, 2))
+        assert all(a < b for (a, _), (b, _) in zip(got, got[1:]))
+
+    bad = RunRecorder(str(tmp_path / 'full.mcap'), {'run_id': 'full'}, chunk_size=1)
+    full = os.open('/dev/full', os.O_WRONLY)
+    os.dup2(full, bad._file.fileno())
+    os.close(full)
+    for c in cands[:5]:
+        bad.record('/t', c, STREAM_QOS)
+    with pytest.raises(RecordingError, match='No space left'):
+        bad.close({'outcome': 'finished'})

@@ -166,6 +166,7 @@ class Problem:
         self._cons: Optional[tuple] = None     # (x, g, jacobian) of the last design
         self._scale: Optional[float] = None
         self._last: Optional[tuple] = None     # (x, value, gradient) of the last design
+        self._best: Optional[Record] = None
 
     # -- geometry -------------------------------------------------------------------
     def links(self, x) -> NDArray[np.float64]:
@@ -212,6 +213,8 @@ class Problem:
         for L, v, ok in zip(links, vals, feasible):
             self.history.append(Record(tuple(map(float, L)), float(v) if ok else None,
                                        bool(ok), stage))
+            if ok and (self._best is None or v < self._best.objective):
+                self._best = self.history[-1]
         self.batches += 1
         if self.observer is not None:
             self.observer(self)
@@ -220,9 +223,8 @@ class Problem:
         return vals, grads, feasible
 
     def best(self) -> Optional[Record]:
-        """The best feasible design evaluated so far."""
-        feas = [r for r in self.history if r.feasible]
-        return min(feas, key=lambda r: r.objective) if feas else None
+        """The best feasible design evaluated so far (the first of equals)."""
+        return self._best
 
     def value_and_grad(self, x, stage: str):
         """Objective and gradient at one design; the last one is remembered, so asking

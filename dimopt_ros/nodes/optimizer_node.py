@@ -23,6 +23,7 @@ from rclpy.serialization import deserialize_message
 
 from ..conversions import header_frame_id, run_request_overrides
 from ..core.errors import DimoptError
+from ..graph_evaluator import dynamics_nodes
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
@@ -101,12 +102,7 @@ class OptimizerNode(Node):
             self._run(*self._queue.get())
 
     def _evaluators(self) -> list:
-        """Dynamics nodes: those that listen to candidates and publish torque profiles
-        (a mere listener, such as a recorder or a bridge, is not one)."""
-        def names(infos):
-            return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
-        return sorted(names(self.get_subscriptions_info_by_topic(self.topics['candidates']))
-                      & names(self.get_publishers_info_by_topic(self.topics['profiles'])))
+        return dynamics_nodes(self, self.topics['candidates'], self.topics['profiles'])
 
     def _run(self, run_id: str, settings: dict, path_id: str) -> None:
         p = self.get_parameter
@@ -144,7 +140,8 @@ class OptimizerNode(Node):
             seen = set(self._evaluators())
             if seen and seen <= self._ping[1]:
                 return
-            if seen and all(sub.get_publisher_count() for sub in self._subs.values()):
+            # the loop's own topics; a dynamics node need not stream joint states
+            if seen and all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')):
                 self._pong.clear()
                 self._pubs['candidates'].publish(DesignCandidate(
                     run_id=self._ping[0], link_lengths=[1.0, 1.0, 1.0], mass_per_length=1.0,

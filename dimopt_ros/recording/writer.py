@@ -151,8 +151,13 @@ class RunRecorder:
                         'ROS_DISTRO': 'jazzy'})
                     self._writer.finish()
                     self._file.flush()
+                except OSError as e:
+                    self._error = self._error or e
                 finally:
-                    self._file.close()
+                    try:
+                        self._file.close()
+                    except OSError as e:
+                        self._error = self._error or e
             if self._error is not None:
                 raise RecordingError(f'recording to {self.path} failed: {self._error}')
 
