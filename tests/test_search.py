@@ -157,3 +157,26 @@ def test_problem_counts_evaluations():
                 SearchSettings(method='slsqp'))
     r = optimize(p)
     assert r.evaluations == p.evaluations == len(p.history)
+
+
+@pytest.mark.parametrize('gravity', [0.0, 9.81])
+def test_searches_run_together_in_batches_and_see_what_they_see_alone(gravity):
+    """SLSQP from several starts at once (the global stage's multi-start): every round of
+    their evaluations is one batch, and each search ends where it ends when run alone
+    from the same start with the same objective scale."""
+    from dimopt_ros.core.search import slsqp, slsqp_together
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=40))
+    counts = [0]                # evaluations after every batch (the observer's call)
+    together = Problem(path, Material(gravity=gravity), SearchSettings(),
+                       observer=lambda p: counts.append(p.evaluations))
+    starts = together.from_unit(np.array([0.1, 0.5, 0.9, 0.3]),
+                                np.array([0.0, 0.5, -0.5, 0.9]))
+    results = slsqp_together(together, starts)
+    sizes = np.diff(counts)
+    assert sizes[0] == 4 and max(sizes[1:]) > 1          # batches, not one design each
+    for start, (x, f, ok, _msg) in zip(starts, results):
+        alone = Problem(path, Material(gravity=gravity), SearchSettings())
+        alone.set_scale(together.scale(starts[0]))
+        xa, fa, oka, _ = slsqp(alone, start)
+        np.testing.assert_array_equal(x, xa)
+        assert f == fa and ok == oka

@@ -1,5 +1,6 @@
 """The search over link lengths: DFP with a mixed penalty (the paper), SLSQP with the exact
-gradient, and the default global stage (batched grid, then SLSQP from the best basins).
+gradient, and the default global stage (batched grid, then SLSQP from the best basins, all
+at once: their evaluations go out in batches).
 
 Variables are (a2, a3) with a1 fixed, or (a1, a2, a3) with ``optimize_a1``. The reach
 constraints, with margin m (the fraction of reach kept clear of the singularities), are
@@ -12,6 +13,7 @@ in-process by default, or the ROS graph (the optimiser node passes its own).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import asdict, dataclass, field
 from typing import Callable, Optional
 
@@ -178,8 +180,9 @@ class Problem:
     def constraints(self, x) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``g (3,) >= 0`` and its jacobian (3, nvar), in units of d_far."""
         x = np.asarray(x, dtype=float)
-        if self._cons is not None and np.array_equal(self._cons[0], x):
-            return self._cons[1], self._cons[2]
+        last = self._cons               # one read: searches in threads share this memo
+        if last is not None and np.array_equal(last[0], x):
+            return last[1], last[2]
         a1, a2, a3 = self.links(x)[0]
         d_far, d_near, dfar, dnear = (self._distances if self.nvar == 2 else
                                       segment_distances(self.path, a1))
@@ -192,8 +195,9 @@ class Problem:
                         [dnear, 1 - m, -1 - m]])
         if self.nvar == 2:
             jac = jac[:, 1:]
-        self._cons = (x.copy(), g / self.d_far, jac / self.d_far)
-        return self._cons[1], self._cons[2]
+        last = (x.copy(), g / self.d_far, jac / self.d_far)
+        self._cons = last
+        return last[1], last[2]
 
     def bounds(self) -> list[tuple[float, float]]:
         hi = self.settings.max_reach_factor * self.d_far
@@ -236,12 +240,21 @@ class Problem:
         self._last = (x, float(vals[0]), grads[0].copy())
         return float(vals[0]), grads[0]
 
+    def remember(self, x, value: float, grad) -> None:
+        """Make (x, value, grad) the last design :meth:`value_and_grad` knows."""
+        self._last = (np.array(x, dtype=float), float(value), np.array(grad, dtype=float))
+
     def scale(self, x) -> float:
         """A fixed objective scale (its value at the first start) so that tolerances are
         relative."""
         if self._scale is None:
-            v, _ = self.value_and_grad(x, 'scale')
-            self._scale = abs(v) if math.isfinite(v) and v != 0 else 1.0
+            self.set_scale(self.value_and_grad(x, 'scale')[0])
+        return self._scale
+
+    def set_scale(self, value: float) -> float:
+        """Fix the objective scale from the value at the first start (if not yet fixed)."""
+        if self._scale is None:
+            self._scale = abs(value) if math.isfinite(value) and value != 0 else 1.0
         return self._scale
 
     # -- start designs --------------------------------------------------------------
@@ -275,13 +288,16 @@ class Problem:
 
 
 # -- local methods ----------------------------------------------------------------------
-def slsqp(problem: Problem, x0, stage: str = 'slsqp'):
-    """SLSQP with the exact gradient and the reach constraints; returns (x, f, ok, msg)."""
+def slsqp(problem: Problem, x0, stage: str = 'slsqp',
+          value_and_grad: Optional[Callable] = None):
+    """SLSQP with the exact gradient and the reach constraints; returns (x, f, ok, msg).
+    ``value_and_grad(x)`` defaults to the problem's (evaluated one design at a time)."""
     f0 = problem.scale(x0)
     big = 1e6
+    value_and_grad = value_and_grad or (lambda x: problem.value_and_grad(x, stage))
 
     def fun(x):
-        v, g = problem.value_and_grad(x, stage)
+        v, g = value_and_grad(x)
         if not math.isfinite(v):
             return big, np.zeros_like(x)
         return v / f0, g / f0
@@ -361,6 +377,92 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
     return x, v, ok, msg
 
 
+# -- several local searches at once ----------------------------------------------------
+class _Lockstep:
+    """Local searches in threads whose evaluations go out together: once every search
+    still running has asked for a design, the designs are evaluated as one batch (in the
+    order of the searches, so the batches do not depend on thread timing)."""
+
+    def __init__(self, problem: Problem, count: int, stage: str) -> None:
+        self.problem, self.stage, self.active = problem, stage, count
+        self.cond = threading.Condition()
+        self.asked: dict = {}          # search index -> design
+        self.answers: dict = {}        # search index -> (value, gradient) or an error
+
+    def value_and_grad(self, i: int, x):
+        with self.cond:
+            self.asked[i] = np.array(x, dtype=float)
+            self._evaluate_when_all_asked()
+            while i not in self.answers:
+                self.cond.wait()
+            answer = self.answers.pop(i)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    def done(self) -> None:
+        with self.cond:
+            self.active -= 1
+            self._evaluate_when_all_asked()
+
+    def _evaluate_when_all_asked(self) -> None:
+        if not self.asked or len(self.asked) < self.active:
+            return
+        order = sorted(self.asked)
+        X = np.array([self.asked.pop(i) for i in order])
+        try:
+            vals, grads, _ = self.problem.evaluate(X, True, self.stage)
+            self.answers.update({i: (float(vals[k]), grads[k].copy())
+                                 for k, i in enumerate(order)})
+        except Exception as e:          # noqa: BLE001 - raised in every search it hits
+            self.answers.update({i: e for i in order})
+        self.cond.notify_all()
+
+
+def slsqp_together(problem: Problem, starts, stage: str = 'refine') -> list:
+    """SLSQP from every start at once: the starts go out as one batch, then every round
+    of the searches' evaluations does (so several dynamics nodes share them); each search
+    sees exactly what it would see alone. Returns one (x, f, ok, msg) per start."""
+    starts = np.atleast_2d(np.asarray(starts, dtype=float))
+    vals, grads, _ = problem.evaluate(starts, True, stage)
+    problem.set_scale(float(vals[0]))
+    together = _Lockstep(problem, len(starts), stage)
+    out: list = [None] * len(starts)
+    lasts: list = [None] * len(starts)
+
+    def search(i: int) -> None:
+        last = lasts[i] = [(starts[i], float(vals[i]), grads[i].copy())]   # start known
+
+        def value_and_grad(x):
+            x = np.array(x, dtype=float)
+            if not np.array_equal(last[0][0], x):
+                last[0] = (x,) + together.value_and_grad(i, x)
+            return last[0][1], last[0][2].copy()
+        try:
+            out[i] = slsqp(problem, starts[i], stage, value_and_grad)
+        except BaseException as e:      # noqa: BLE001 - re-raised by the caller's thread
+            out[i] = e
+        finally:
+            together.done()
+
+    if len(starts) == 1:
+        search(0)                       # nothing to wait for: no thread
+    else:
+        threads = [threading.Thread(target=search, args=(i,), daemon=True,
+                                    name=f'{stage}-{i}') for i in range(len(starts))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    for r in out:
+        if isinstance(r, BaseException):
+            raise r
+    best = min(range(len(out)), key=lambda i: out[i][1])
+    if np.array_equal(lasts[best][0][0], out[best][0]):
+        problem.remember(*lasts[best][0])   # the final look at the optimum costs nothing
+    return out
+
+
 # -- global stage -----------------------------------------------------------------------
 def grid_candidates(problem: Problem) -> NDArray[np.float64]:
     """The global stage's batch: a grid over the feasible region plus seeded random
@@ -401,8 +503,8 @@ def optimize(problem: Problem) -> SearchResult:
         if not np.any(np.isfinite(vals)):
             raise InfeasibleError('no design of the global grid can follow the path')
         best = None
-        for k in _basins(X, vals, st.grid, st.refine):
-            x, f, ok, msg = slsqp(problem, X[k], 'refine')
+        picks = _basins(X, vals, st.grid, st.refine)
+        for k, (x, f, ok, msg) in zip(picks, slsqp_together(problem, X[picks], 'refine')):
             if not math.isfinite(f) or np.any(problem.constraints(x)[0] < -1e-9):
                 x, f, ok, msg = X[k], float(vals[k]), False, 'refinement left the region'
             if best is None or f < best[1]:

@@ -1,6 +1,9 @@
 """QoS profiles as rosbag2 (Jazzy, metadata version 9) serialises them in MCAP channels."""
 from __future__ import annotations
 
+import json
+from functools import lru_cache
+
 import yaml
 from rclpy.duration import Infinite
 from rclpy.qos import QoSProfile
@@ -27,7 +30,12 @@ def qos_dict(qos: QoSProfile) -> dict:
 
 def qos_yaml(qos: QoSProfile) -> str:
     """The ``offered_qos_profiles`` string of one publisher with ``qos``."""
-    return yaml.safe_dump([qos_dict(qos)], sort_keys=False)
+    return _qos_yaml(json.dumps(qos_dict(qos)))
+
+
+@lru_cache(maxsize=64)
+def _qos_yaml(key: str) -> str:       # yaml.safe_dump costs ~0.5 ms: once per profile
+    return yaml.safe_dump([json.loads(key)], sort_keys=False)
 
 
 def qos_from_yaml(text: str) -> QoSProfile:
