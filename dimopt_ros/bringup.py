@@ -56,6 +56,7 @@ def node_params(a) -> tuple[dict, dict]:
            'mass_per_length': float(a.density), 'radius': float(a.radius),
            'gravity': float(a.gravity), 'elbow': a.elbow, 'timeout': float(a.timeout),
            'retries': a.retries, 'record': not a.no_record,
+           'record_joint_states': not a.no_joint_states,
            'bag_dir': os.path.abspath(a.bag_dir)}
     return traj, opt
 
@@ -209,5 +210,7 @@ def add_run_parser(sub) -> None:
     r.add_argument('--log-dir', default='log/dimopt_run', help='where the nodes log')
     r.add_argument('--bag-dir', default='bags', help='where the run is recorded (MCAP)')
     r.add_argument('--no-record', action='store_true', help='do not record the run')
+    r.add_argument('--no-joint-states', action='store_true',
+                   help='leave the per-sample joint-state stream out of the recording')
     r.add_argument('--run-id', default='', help='id of the run (and name of its recording)')
     r.set_defaults(func=cmd_run)

@@ -370,3 +370,20 @@ def test_the_writer_thread_keeps_order_and_a_full_disk_is_reported(tmp_path):
         bad.record('/t', c, STREAM_QOS)
     with pytest.raises(RecordingError, match='No space left'):
         bad.close({'outcome': 'finished'})
+
+
+def test_a_run_may_leave_the_joint_state_stream_out(tmp_path):
+    """``dimopt run --no-joint-states``: the file holds the loop but not the per-sample
+    stream (the torque profiles carry the same samples)."""
+    out = json.loads(run_cli('run', '--start', 1.5, 0, 1, '--goal', 1.5, 1, 1, '--duration',
+                             1.0, '--samples', 21, '--method', 'slsqp', '--json',
+                             '--no-joint-states', '--bag-dir', tmp_path, '--log-dir',
+                             tmp_path).stdout)
+    assert out['success'], out['message']
+    with open(out['recording'], 'rb') as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[c].topic: n
+              for c, n in summary.statistics.channel_message_counts.items()}
+    assert '/dimopt/joint_states' not in counts
+    assert counts['/dimopt/torque_profiles'] >= out['evaluations']
+    assert counts['/dimopt/candidates'] == counts['/dimopt/torque_profiles']
