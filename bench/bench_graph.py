@@ -4,8 +4,9 @@
    optimisation in-process (goal: <= 3x), for slsqp and global;
 2. torque-profile round trips per second (candidate out, profile back), one at a time
    and in batches of 100;
-3. the same global run not recorded, recorded without and with the joint-state stream
-   (goal: <= 10 % slower), and the recording's bytes per evaluation.
+3. the same global run not recorded and recorded (the same processes, run by run in
+   turn), and recorded with the joint-state stream (goal: <= 10 % slower), and the
+   recording's bytes per evaluation.
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
@@ -23,7 +24,9 @@ os.environ.setdefault('ROS_DOMAIN_ID', '77')
 import rclpy  # noqa: E402
 from dimopt_msgs.msg import (DesignCandidate, OptimizationResult, RunRequest,  # noqa: E402
                              TorqueProfile)
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 
 from dimopt_ros.bringup import executable, ros_args, stop_processes  # noqa: E402
 from dimopt_ros.conversions import candidate_to_msg  # noqa: E402
@@ -45,7 +48,7 @@ class Probe:
         self.node = rclpy.create_node('bench_graph')
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
-        self.results, self.answers = {}, []
+        self.results, self.answers, self.params = {}, [], {}
         self.node.create_subscription(OptimizationResult, TOPIC_RESULT,
                                       lambda m: self.results.setdefault(m.run_id, m),
                                       LATCHED_QOS)
@@ -53,6 +56,17 @@ class Probe:
                                       WORK_QOS)
         self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
         self.cands = self.node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+
+    def set_parameter(self, node: str, name: str, value) -> None:
+        client = self.params.get(node) or self.node.create_client(
+            SetParameters, f'/{node}/set_parameters')
+        self.params[node] = client
+        self.spin_until(lambda: client.service_is_ready())
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg()]))
+        self.spin_until(future.done)
+        if not future.result().results[0].successful:
+            raise RuntimeError(f'{node}: {name} := {value} refused')
 
     def spin_until(self, cond, timeout=120.0) -> None:
         deadline = time.monotonic() + timeout
@@ -126,22 +140,23 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 print(f'  torque-profile round trips, batches of {batch:3d}: '
                       f'{total / dt:8.0f} /s')
-        print(f'\nrecording (global, N = 100; median of {REPEAT} runs each, after a warm-up)')
-        rows = (('not recorded (the baseline)', {'record': False}),
-                ('recorded, without the joint-state stream',
-                 {'record': True, 'record_joint_states': False, 'bag_dir': bags}),
-                ('recorded, with the joint-state stream',
-                 {'record': True, 'record_joint_states': True, 'bag_dir': bags}))
-        base = None
-        for k, (label, params) in enumerate(rows):
-            with graph(probe, **params):
-                runs = [probe.run(f'rec{k}-{i}', 'global') for i in range(REPEAT)]
-            t = statistics.median(t for t, _ in runs)
-            if base is None:
-                base = t
-                print(f'  {label:42s}: {t * 1e3:7.1f} ms')
-                continue
-            r = runs[-1][1]
+        print(f'\nrecording (global, N = 100; median of {2 * REPEAT} runs each, after a '
+              f'warm-up)')
+        # the same processes record and do not, run by run in turn (the optimiser reads
+        # `record` at the start of each run): no difference between process placements
+        with graph(probe, record=True, record_joint_states=False, bag_dir=bags):
+            runs: dict = {False: [], True: []}
+            for i in range(2 * REPEAT):
+                for record in (False, True):
+                    probe.set_parameter('optimizer_node', 'record', record)
+                    runs[record].append(probe.run(f'rec-{record}-{i}', 'global'))
+        base = statistics.median(t for t, _ in runs[False])
+        print(f'  {"not recorded (the baseline)":42s}: {base * 1e3:7.1f} ms')
+        with graph(probe, record=True, record_joint_states=True, bag_dir=bags):
+            runs['stream'] = [probe.run(f'rec-stream-{i}', 'global') for i in range(REPEAT)]
+        for key, label in ((True, 'recorded, without the joint-state stream'),
+                           ('stream', 'recorded, with the joint-state stream')):
+            t, r = statistics.median(t for t, _ in runs[key]), runs[key][-1][1]
             print(f'  {label:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
                   f'(goal <= +10 %); {os.path.getsize(r.recording) / r.evaluations:7.0f} '
                   f'bytes per evaluation')

@@ -152,7 +152,7 @@ def test_recording_follows_the_rosbag2_conventions(recorded):
         assert text.startswith('# The joint motion')
         assert f'\n{"=" * 80}\nMSG: std_msgs/Header\n' in text
         assert text.count('MSG: builtin_interfaces/Time') == 1
-        assert summary.chunk_indexes and all(c.compression == 'zstd'
+        assert summary.chunk_indexes and all(c.compression == 'lz4'
                                              for c in summary.chunk_indexes)
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         info = yaml.safe_load(metadata['rosbag2']['serialized_metadata'])

@@ -5,7 +5,7 @@ the bytes as a raw rclpy subscription took them from DDS (:meth:`RunRecorder.rec
 or as rclpy serialises a message (:meth:`RunRecorder.record`; rmw_fastrtps may pad that
 buffer past the CDR end, which strict readers such as rosbags refuse, so the optimiser
 records what it hears on the wire); channel metadata ``offered_qos_profiles``
-and ``topic_type_hash``; log times monotonic per channel; zstd-compressed chunks; a
+and ``topic_type_hash``; log times monotonic per channel; lz4-compressed chunks; a
 ``rosbag2`` metadata record and the run's own ``dimopt`` metadata records.
 
 Messages are queued and written by the recorder's own thread (compression and file
@@ -35,7 +35,9 @@ from .qos import qos_yaml
 from .schema import message_definition, ros_type_name, type_hash
 
 CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before compression
-COMPRESSION = CompressionType.ZSTD
+# lz4, not zstd: zstd's smaller files (-25 %) cost the loop about 18 % of its run time
+# against lz4's 9 % (bench/bench_graph.py); every MCAP reader takes both
+COMPRESSION = CompressionType.LZ4
 
 
 class RunRecorder:
