@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -14,9 +15,9 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from conftest import Loop, run_cli, start_path
-from dimopt_ros.conversions import candidate_to_msg, path_to_msg
+from dimopt_ros.conversions import candidate_to_msg, path_from_msg, path_to_msg
 from dimopt_ros.core.case import Case
-from dimopt_ros.core.evaluate import Material
+from dimopt_ros.core.evaluate import Material, evaluate
 from dimopt_ros.core.search import SearchSettings
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.interfaces import (LATCHED_QOS, TOPIC_CANDIDATES, TOPIC_PATH,
@@ -145,6 +146,57 @@ def test_hostile_input_is_rejected_and_the_node_keeps_serving(procs, ros):
     assert 'velocities=30: must hold 3 values per sample (33)' in log
     assert 'positions=' in log and 'more than 100000 samples' in log
     assert 'link_lengths[1]=nan' in log and "unknown path 'no-such-path'" in log
+
+
+def test_a_burst_mixing_bad_and_good_candidates_is_answered_one_by_one(procs, ros):
+    """Candidates that arrive together are evaluated as one batch: each still gets its
+    own answer, equal to what it gets alone; bad ones do not spoil the batch; a batch
+    larger than max_batch_samples (here 5 designs of 11 samples) goes in pieces."""
+    procs.start('dynamics_node', 'dyn', stream_joint_states=False, max_batch_samples=55)
+    node = ros.node('burst')
+    answers = {}
+    node.create_subscription(TorqueProfile, TOPIC_PROFILES,
+                             lambda a: answers.setdefault(a.candidate_id, a), WORK_QOS)
+    paths = node.create_publisher(CartesianPath, TOPIC_PATH, LATCHED_QOS)
+    cands = node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+    ros.spin_until(lambda: paths.get_subscription_count() and cands.get_subscription_count(),
+                   what='dyn to subscribe')
+    good, _ = _hostile_paths()
+    paths.publish(good)
+    sent = [0.0]
+
+    def answered_warm_up() -> bool:      # both ends matched: one candidate per 0.5 s
+        if time.monotonic() - sent[0] > 0.5:
+            cands.publish(_good_candidate(0))
+            sent[0] = time.monotonic()
+        return 0 in answers
+    ros.spin_until(answered_warm_up, what='a first answer')
+    rng = np.random.default_rng(7)
+    links = np.column_stack([np.ones(300), rng.uniform(0.2, 2.0, (300, 2))])
+    grav = {}
+    for cid, L in enumerate(links, start=1):
+        grav[cid] = 9.81 * (cid % 3 == 0)
+        msg = candidate_to_msg('hostile', cid, L, Material(gravity=grav[cid]), '',
+                               want_gradient=bool(cid % 2))
+        if cid % 7 == 0:
+            msg.link_lengths[1] = math.nan
+        cands.publish(msg)
+    ros.spin_until(lambda: all(c in answers for c in range(1, 301)), what='300 answers')
+    path = path_from_msg(good)
+    for cid, L in enumerate(links, start=1):
+        a = answers[cid]
+        if cid % 7 == 0:
+            assert not a.feasible and 'link_lengths[1]=nan' in a.reason
+            continue
+        ev = evaluate(path, L, Material(gravity=grav[cid]), gradient=bool(cid % 2))
+        assert a.feasible == bool(ev.feasible[0]) and a.reason == ev.reasons[0]
+        if a.feasible:
+            np.testing.assert_array_equal(np.asarray(a.torques), ev.tau[0].ravel())
+            if cid % 2:
+                np.testing.assert_array_equal(np.asarray(a.torque_jacobian),
+                                              ev.dtau[0].ravel())
+    ros.spin_until(lambda: 'rejected candidate (42 so far)' in procs.log('dyn'),
+                   what='42 rejections logged')
 
 
 def test_optimizer_ignores_foreign_and_broken_profiles(procs, ros):

@@ -41,6 +41,8 @@ class DynamicsNode(Node):
                                '(when someone subscribes)')
         self._keep = declare(self, 'max_paths', 8, 'paths kept for candidates to name',
                              1, 1000)
+        self._batch = declare(self, 'max_batch_samples', 200_000, 'designs x samples '
+                              'evaluated at once, at most (bounds memory)', 1, 10 ** 9)
         self.name = self.get_fully_qualified_name()
         self.paths: OrderedDict = OrderedDict()
         self.latest = None
@@ -93,7 +95,9 @@ class DynamicsNode(Node):
                 continue
             batches.setdefault((path_id, material, m.want_gradient), []).append((m, links))
         for (path_id, material, gradient), items in batches.items():
-            self._serve(path_id, material, gradient, items)
+            step = max(1, self._batch // self.paths[path_id].samples)   # bounded memory
+            for k in range(0, len(items), step):
+                self._serve(path_id, material, gradient, items[k:k + step])
 
     def _refuse(self, m: DesignCandidate, path_id: str, reason: str) -> None:
         self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: {reason}')
