@@ -49,6 +49,7 @@ class GraphEvaluator:
         self._next_id = 0
         self._rr = 0
         self._suspect: set = set()
+        self._missing = 0                      # answers the batch in flight still lacks
         self._seen: Optional[tuple] = None     # (monotonic time, names of dynamics nodes)
         self.counts: Counter = Counter()       # answers per dynamics node
         self.ignored: Counter = Counter()      # stale / duplicate / foreign / malformed
@@ -78,7 +79,9 @@ class GraphEvaluator:
             self._pending[msg.candidate_id] = answer
             self.counts[msg.evaluator] += 1
             self._suspect.discard(msg.evaluator)
-            self._cond.notify_all()
+            self._missing -= 1
+            if self._missing == 0:       # wake the search once, not once per answer
+                self._cond.notify_all()
 
     def cancel(self) -> None:
         with self._cond:
@@ -102,21 +105,34 @@ class GraphEvaluator:
         return choices[self._rr % len(choices)]
 
     def __call__(self, links, gradient: bool) -> Evaluation:
+        """Evaluate designs ``links`` (D x 3) through the graph; one batch at a time."""
         links = np.atleast_2d(np.asarray(links, dtype=float))
         ids = list(range(self._next_id, self._next_id + links.shape[0]))
         self._next_id += links.shape[0]
-        sent = {}
         with self._cond:
             for cid, L in zip(ids, links):
                 self._pending[cid] = None
                 self._sent[cid] = (L.copy(), gradient)
+            self._missing = len(ids)
+        try:
+            answers = self._collect(ids, links, gradient)
+        finally:                # answers that come late are stale, whatever happened
+            with self._cond:
+                for c in ids:
+                    self._pending.pop(c, None)
+                    self._sent.pop(c, None)
+        try:
+            return stack_evaluations(links, answers)
+        except DimoptError as e:
+            raise EvaluationError(f'torque profiles of one batch disagree: {e}') from e
+
+    def _collect(self, ids: list, links, gradient: bool) -> list:
         names = self._names()
-        for cid, L in zip(ids, links):
-            sent[cid] = self._send(cid, L, gradient, names, '')
+        sent = {cid: self._send(cid, L, gradient, names, '') for cid, L in zip(ids, links)}
         for attempt in range(self.retries + 1):
             deadline = time.monotonic() + self.timeout
             with self._cond:
-                while not self.cancelled and any(self._pending[c] is None for c in ids):
+                while not self.cancelled and self._missing > 0:
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break
@@ -124,8 +140,8 @@ class GraphEvaluator:
                 if self.cancelled:
                     raise EvaluationError('run cancelled')
                 missing = [c for c in ids if self._pending[c] is None]
-            if not missing:
-                break
+                if not missing:
+                    return [self._pending[c] for c in ids]
             for c in missing:
                 if sent[c]:
                     self._suspect.add(sent[c])
@@ -137,14 +153,7 @@ class GraphEvaluator:
             names = self._names(fresh=True)
             for c in missing:
                 sent[c] = self._send(c, links[ids.index(c)], gradient, names, sent[c])
-        with self._cond:
-            answers = [self._pending.pop(c) for c in ids]
-            for c in ids:
-                del self._sent[c]
-        try:
-            return stack_evaluations(links, answers)
-        except DimoptError as e:
-            raise EvaluationError(f'torque profiles of one batch disagree: {e}') from e
+        raise AssertionError('unreachable')
 
     def _send(self, cid: int, links, gradient: bool, names: list, avoid: str) -> str:
         name = self._assign(names, avoid)
