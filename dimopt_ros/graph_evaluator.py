@@ -16,7 +16,7 @@ from collections import Counter
 from typing import Callable, Optional
 
 import numpy as np
-from dimopt_msgs.msg import TorqueProfile
+from dimopt_msgs.msg import DesignCandidate, TorqueProfile
 
 from .conversions import candidate_to_msg, evaluation_from_profiles
 from .core.errors import DimoptError, EvaluationError
@@ -25,14 +25,72 @@ from .core.evaluate import Evaluation, Material, stack_evaluations
 NAMES_TTL = 0.5      # [s] how long a graph query of the dynamics nodes is reused
 
 
+def _names(infos) -> set:
+    return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
+
+
+def publishers(node, topic: str) -> set:
+    """Fully qualified names of the nodes ``node`` sees publishing on ``topic``."""
+    return _names(node.get_publishers_info_by_topic(topic))
+
+
 def dynamics_nodes(node, candidates_topic: str, profiles_topic: str) -> list:
     """Fully qualified names of the dynamics nodes ``node`` sees: those that listen to
     candidates and publish torque profiles (a mere listener, such as a recorder or a
     bridge, is not one)."""
-    def names(infos):
-        return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
-    return sorted(names(node.get_subscriptions_info_by_topic(candidates_topic))
-                  & names(node.get_publishers_info_by_topic(profiles_topic)))
+    return sorted(_names(node.get_subscriptions_info_by_topic(candidates_topic))
+                  & publishers(node, profiles_topic))
+
+
+class Handshake:
+    """Before a run: have both ends of the loop's topics matched? Discovery alone does not
+    mean that, and what is sent before is lost. Each dynamics node gets a ping (a
+    candidate of run ``<run id>#ping`` addressed to it); it is ready once its answer came
+    back and, if it publishes joint states and they are recorded, its stream for the
+    ping came too (frame id ``<ping run id>/<index>``)."""
+
+    def __init__(self) -> None:
+        self.run_id = ''
+        self.answers: dict = {}          # node that answered the ping -> feasible
+        self.streams: set = set()        # frame ids of ping streams heard
+        self.event = threading.Event()   # set by each answer or stream
+
+    def on_profile(self, msg: TorqueProfile) -> bool:
+        """True if ``msg`` answers the ping (and so is no run's)."""
+        if not self.run_id or msg.run_id != self.run_id:
+            return False
+        self.answers[msg.evaluator] = msg.feasible     # an infeasible answer: no stream
+        self.event.set()
+        return True
+
+    def on_joint_state(self, frame_id: str) -> bool:
+        if not self.run_id or not frame_id.startswith(f'{self.run_id}/'):
+            return False
+        self.streams.add(frame_id)
+        self.event.set()
+        return True
+
+    def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
+             streaming: Callable[[], set], can_ping: Callable[[], bool],
+             publish: Callable, links: list) -> None:
+        """Ping until every node of ``nodes()`` is ready, or ``timeout`` [s]."""
+        deadline = time.monotonic() + timeout
+        self.run_id, self.answers, self.streams = f'{run_id}#ping', {}, set()
+        while time.monotonic() < deadline:
+            seen, streams = nodes(), streaming()
+            if seen and set(seen) <= set(self.answers) and all(
+                    f'{self.run_id}/{i}' in self.streams
+                    for i, n in enumerate(seen) if n in streams and self.answers[n]):
+                return
+            if seen and can_ping():
+                self.event.clear()
+                for i, name in enumerate(seen):
+                    publish(DesignCandidate(run_id=self.run_id, candidate_id=i,
+                                            evaluator=name, link_lengths=links,
+                                            mass_per_length=1.0, radius=0.1, elbow='up'))
+                self.event.wait(0.1)
+            else:
+                time.sleep(0.05)   # polling the graph; no event exists for discovery
 
 
 class GraphEvaluator:

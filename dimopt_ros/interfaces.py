@@ -30,8 +30,10 @@ WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# the joint-state stream and status: reliable, volatile
-STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+# the joint-state stream and status: reliable, volatile, keep-all: a burst of the stream
+# (a batch of answers is thousands of samples) must not overwrite samples a recorder has
+# not acknowledged yet
+STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 

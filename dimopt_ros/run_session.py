@@ -21,7 +21,7 @@ from . import __version__
 from .conversions import path_from_msg, result_to_msg, status_to_msg
 from .core.errors import DimoptError
 from .core.evaluate import Material
-from .core.search import Problem, SearchSettings, optimize
+from .core.search import Problem, SearchSettings, optimize, segment_distances
 from .graph_evaluator import GraphEvaluator
 from .interfaces import LOOP_TOPICS
 from .recording.errors import RecordingError
@@ -50,6 +50,20 @@ PARAMETERS = (
     ('record_joint_states', True, 'record the joint-state stream too (it costs about as '
      'much as the rest of the loop; the torque profiles hold the same samples)', None, None),
     ('bag_dir', 'bags', 'folder of the recordings', None, None))
+
+
+def ping_design(path, settings: dict) -> list:
+    """Links [m] of a design that can follow the path (``(CartesianPath, bytes)`` or
+    None), so that a dynamics node answers the optimiser's ping with a joint-state stream
+    too: a2 = a3 = 0.6 d_far (stretched 20 % beyond the farthest point, not folded)."""
+    a1 = float(settings.get('a1', 1.0))
+    if path is None:
+        return [1.0, 1.0, 1.0]
+    try:
+        d_far = segment_distances(path_from_msg(path[0]), a1)[0]
+    except DimoptError:
+        return [1.0, 1.0, 1.0]
+    return [a1, 0.6 * d_far, 0.6 * d_far]
 
 
 class RunSession:

@@ -16,10 +16,11 @@ import yaml
 from dimopt_msgs.msg import DesignCandidate, OptimizationStatus, TorqueProfile
 from mcap.reader import make_reader
 from rosbags.rosbag2.storage_mcap import McapReader
+from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from conftest import ROOT, WAIT, Loop, executable, run_cli, start_path
-from dimopt_ros.conversions import candidate_to_msg
+from dimopt_ros.conversions import candidate_to_msg, header_frame_id
 from dimopt_ros.core.evaluate import Material
 from dimopt_ros.interfaces import (STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES,
                                    TOPIC_STATUS, WORK_QOS)
@@ -340,8 +341,6 @@ def test_the_writer_thread_keeps_order_and_a_full_disk_is_reported(tmp_path):
     no space left) is reported by close() as a RecordingError, not lost in the thread."""
     import threading
 
-    from rclpy.serialization import deserialize_message
-
     from dimopt_ros.recording.errors import RecordingError
     good = tmp_path / 'good.mcap'
     rec = RunRecorder(str(good), {'run_id': 'good'})
@@ -387,3 +386,25 @@ def test_a_run_may_leave_the_joint_state_stream_out(tmp_path):
     assert '/dimopt/joint_states' not in counts
     assert counts['/dimopt/torque_profiles'] >= out['evaluations']
     assert counts['/dimopt/candidates'] == counts['/dimopt/torque_profiles']
+
+
+def test_a_global_run_records_every_sample_of_the_stream(tmp_path):
+    """The global stage's grid answers hundreds of candidates in a burst, thousands of
+    joint states: none may be lost (keep-all on both ends, and the run starts only once
+    the dynamics node streams to the recorder), each candidate's stream complete."""
+    out = json.loads(run_cli('run', '--start', 1.5, 0, 1, '--goal', 1.5, 1, 1, '--duration',
+                             1.0, '--samples', 21, '--json', '--bag-dir', tmp_path,
+                             '--log-dir', tmp_path).stdout)
+    assert out['success'], out['message']
+    frames, feasible = {}, set()
+    with open(out['recording'], 'rb') as f:
+        for _schema, channel, message in make_reader(f).iter_messages():
+            if channel.topic == '/dimopt/joint_states':
+                frame = header_frame_id(message.data)
+                frames[frame] = frames.get(frame, 0) + 1
+            elif channel.topic == '/dimopt/torque_profiles':
+                p = deserialize_message(message.data, TorqueProfile)
+                if p.feasible:
+                    feasible.add(f'{p.run_id}/{p.candidate_id}')
+    assert len(feasible) >= 200
+    assert set(frames) == feasible and set(frames.values()) == {21}

@@ -53,7 +53,8 @@ class DynamicsNode(Node):
         self._candidates = self.create_subscription(DesignCandidate, TOPIC_CANDIDATES,
                                                     self._on_candidate, WORK_QOS)
         self._profiles = self.create_publisher(TorqueProfile, TOPIC_PROFILES, WORK_QOS)
-        self._states = self.create_publisher(JointState, TOPIC_JOINT_STATES, STREAM_QOS)
+        self._states = self.create_publisher(JointState, TOPIC_JOINT_STATES, STREAM_QOS) \
+            if self._stream else None      # no publisher: nobody waits for a stream
 
     def _reject(self, kind: str, reason: str) -> None:
         self.rejected[kind] += 1
@@ -112,7 +113,7 @@ class DynamicsNode(Node):
                 self._refuse(m, path_id, str(e))
             return
         values, _ = objective('effort', ev.times, ev.tau, ev.qd)
-        stream = self._stream and self._states.get_subscription_count() > 0
+        stream = self._states is not None and self._states.get_subscription_count() > 0
         stamp = self.get_clock().now().nanoseconds * 1e-9
         for i, (m, _) in enumerate(items):
             profile = profile_to_msg(ev, i, m, path_id, self.name, float(values[i]))

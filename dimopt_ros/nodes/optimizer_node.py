@@ -17,17 +17,17 @@ import uuid
 from collections import Counter
 from typing import Optional
 
-from dimopt_msgs.msg import DesignCandidate, RunRequest
+from dimopt_msgs.msg import RunRequest
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 
 from ..conversions import header_frame_id, run_request_overrides
 from ..core.errors import DimoptError
-from ..graph_evaluator import dynamics_nodes
+from ..graph_evaluator import Handshake, dynamics_nodes, publishers
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
-from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
+from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession, ping_design
 from .runner import run_node, take_queued
 
 
@@ -40,8 +40,7 @@ class OptimizerNode(Node):
         self.session: Optional[RunSession] = None
         self.ignored: Counter = Counter()
         self.received: Counter = Counter()   # raw messages taken, per topic key
-        self._ping: tuple = ('', set())      # (ping run id, nodes that answered it)
-        self._pong = threading.Event()       # set by each answer to a ping
+        self._handshake = Handshake()      # pings the dynamics nodes before each run
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
         threading.Thread(target=self._work, daemon=True).start()
         self._pubs = {k: self.create_publisher(*TOPICS[k])
@@ -68,13 +67,13 @@ class OptimizerNode(Node):
         self.received[key] += 1
         if key == 'joint_states':      # high rate: only its header is read
             msg = header_frame_id(data)
+            if self._handshake.on_joint_state(msg):
+                return
         else:
             msg = deserialize_message(data, TOPICS[key][0])
         if key == 'path':
             self.path = (msg, data)
-        if key == 'profiles' and msg.run_id == self._ping[0]:
-            self._ping[1].add(msg.evaluator)
-            self._pong.set()
+        if key == 'profiles' and self._handshake.on_profile(msg):
             return
         session = self.session
         if session is not None:
@@ -123,32 +122,17 @@ class OptimizerNode(Node):
         while wanted() is None and time.monotonic() < deadline:
             time.sleep(0.05)      # polling for the path this run asks for
         t0 = time.monotonic()
-        self._wait_for_graph(run_id, p('timeout').value)
+        self._handshake.wait(
+            run_id, p('timeout').value, self._evaluators,
+            lambda: publishers(self, self.topics['joint_states'])
+            if 'joint_states' in self._subs else set(),
+            lambda: all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')),
+            self._pubs['candidates'].publish, ping_design(wanted(), settings))
         self.get_logger().debug(f'run {run_id}: graph ready after {time.monotonic() - t0:.3f} s')
         path = wanted() or (None, b'')
         session.run(path[0], TOPICS['path'], path[1])
         self.session = None
         self.get_logger().info(f'messages taken so far: {dict(self.received)}')
-
-    def _wait_for_graph(self, run_id: str, timeout: float) -> None:
-        """Until every dynamics node seen has answered a ping (a candidate of run
-        ``<run id>#ping``), or ``timeout``: discovery alone does not mean that both ends
-        have matched, and a candidate sent before they have is lost."""
-        deadline = time.monotonic() + timeout
-        self._ping = (f'{run_id}#ping', set())
-        while time.monotonic() < deadline:
-            seen = set(self._evaluators())
-            if seen and seen <= self._ping[1]:
-                return
-            # the loop's own topics; a dynamics node need not stream joint states
-            if seen and all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')):
-                self._pong.clear()
-                self._pubs['candidates'].publish(DesignCandidate(
-                    run_id=self._ping[0], link_lengths=[1.0, 1.0, 1.0], mass_per_length=1.0,
-                    radius=0.1, elbow='up'))
-                self._pong.wait(0.1)
-            else:
-                time.sleep(0.05)   # polling the graph; no event exists for discovery
 
     def destroy_node(self) -> None:
         if self.session is not None:
