@@ -30,10 +30,11 @@ WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# the joint-state stream and status: reliable, volatile, keep-all: a burst of the stream
-# (a batch of answers is thousands of samples) must not overwrite samples a recorder has
-# not acknowledged yet
-STREAM_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+# the joint-state stream and status: reliable, volatile, deep: a burst of the stream (a
+# batch of answers is tens of thousands of samples) must not overwrite samples a recorder
+# that keeps up has not acknowledged yet; keep-last, not keep-all, so that a listener
+# that stops taking costs itself samples and never blocks or fails the publisher
+STREAM_QOS = QoSProfile(depth=20_000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 

@@ -11,6 +11,7 @@ import pytest
 from dimopt_msgs.msg import CartesianPath, DesignCandidate, TorqueProfile
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as NavPath
+from sensor_msgs.msg import JointState
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
@@ -20,8 +21,9 @@ from dimopt_ros.core.case import Case
 from dimopt_ros.core.evaluate import Material, evaluate
 from dimopt_ros.core.search import SearchSettings
 from dimopt_ros.core.trajectory import PathSpec, make_path
-from dimopt_ros.interfaces import (LATCHED_QOS, TOPIC_CANDIDATES, TOPIC_PATH,
-                                   TOPIC_PATH_INPUT, TOPIC_PROFILES, WORK_QOS)
+from dimopt_ros.interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES,
+                                   TOPIC_JOINT_STATES, TOPIC_PATH, TOPIC_PATH_INPUT,
+                                   TOPIC_PROFILES, WORK_QOS)
 
 CASE = ['--start', 1.5, 0, 1, '--goal', 1.5, 1, 1, '--duration', 1.0, '--samples', 101]
 
@@ -197,6 +199,42 @@ def test_a_burst_mixing_bad_and_good_candidates_is_answered_one_by_one(procs, ro
                                               ev.dtau[0].ravel())
     ros.spin_until(lambda: 'rejected candidate (42 so far)' in procs.log('dyn'),
                    what='42 rejections logged')
+
+
+def test_a_listener_that_never_takes_the_stream_does_not_stop_the_dynamics_node(procs, ros):
+    """A PlotJuggler that hangs: it subscribes to the joint-state stream and never takes.
+    A burst of 300 candidates (30 300 samples, more than the stream's depth) is still
+    answered in full, and the node keeps serving."""
+    import rclpy
+    procs.start('dynamics_node', 'dyn')
+    stuck = rclpy.create_node('stuck', context=ros.context)     # never spun
+    stuck_sub = stuck.create_subscription(JointState, TOPIC_JOINT_STATES, lambda m: None,
+                                          STREAM_QOS)
+    node = ros.node('burst')
+    answers = set()
+    node.create_subscription(TorqueProfile, TOPIC_PROFILES,
+                             lambda a: answers.add(a.candidate_id), WORK_QOS)
+    paths = node.create_publisher(CartesianPath, TOPIC_PATH, LATCHED_QOS)
+    cands = node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
+    ros.spin_until(lambda: paths.get_subscription_count() and cands.get_subscription_count()
+                   and stuck_sub.get_publisher_count(), what='dyn to match')
+    paths.publish(path_to_msg(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0,
+                                                 samples=101)), 'p101'))
+    sent = [0.0]
+
+    def answered_warm_up() -> bool:
+        if time.monotonic() - sent[0] > 0.5:
+            cands.publish(_good_candidate(0))
+            sent[0] = time.monotonic()
+        return 0 in answers
+    ros.spin_until(answered_warm_up, what='a first answer')
+    for cid in range(1, 301):
+        cands.publish(_good_candidate(cid))
+    ros.spin_until(lambda: answers >= set(range(1, 301)), what='300 answers')
+    assert procs.procs['dyn'].poll() is None, procs.log('dyn')
+    cands.publish(_good_candidate(301))
+    ros.spin_until(lambda: 301 in answers, what='an answer after the burst')
+    stuck.destroy_node()
 
 
 def test_optimizer_ignores_foreign_and_broken_profiles(procs, ros):
