@@ -19,6 +19,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
@@ -26,6 +27,9 @@ from ..core.errors import InvalidParameterError
 from ..recording.qos import qos_from_yaml
 from ..recording.reader import read_bag
 from .runner import run_node
+
+
+ACK_TIMEOUT = 5.0   # [s] how long the end waits for subscribers to acknowledge the data
 
 
 def message_class(type_name: str):
@@ -76,6 +80,8 @@ class ReplayNode(Node):
                 self.published += 1
             if not self.args.loop:
                 break
+        for pub in self.pubs.values():  # reliable data is delivered before we go
+            pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
         self.get_logger().info(f'replayed {self.published} messages')
         self.done.set()
         rclpy.try_shutdown(context=self.context)   # ends the spin: nothing more to do
