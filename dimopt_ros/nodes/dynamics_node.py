@@ -115,13 +115,18 @@ class DynamicsNode(Node):
         values, _ = objective('effort', ev.times, ev.tau, ev.qd)
         stream = self._states is not None and self._states.get_subscription_count() > 0
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        for i, (m, _) in enumerate(items):
-            profile = profile_to_msg(ev, i, m, path_id, self.name, float(values[i]))
+        profiles = [profile_to_msg(ev, i, m, path_id, self.name, float(values[i]))
+                    for i, (m, _) in enumerate(items)]
+        for profile in profiles:          # the answers first, then the (long) stream
             self._profiles.publish(profile)
             self.served += 1
-            if stream and profile.feasible:
-                for data in joint_state_cdr(profile, stamp):
+        for profile in profiles if stream else ():
+            try:
+                for data in joint_state_cdr(profile, stamp) if profile.feasible else ():
                     self._states.publish(data)
+            except Exception as e:        # noqa: BLE001 - the stream must not stop the loop
+                self._reject('stream', f'joint states of {profile.run_id}/'
+                             f'{profile.candidate_id} not published: {e}')
 
 
 def main(args=None) -> int:
