@@ -25,9 +25,10 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 WORK_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-# what a recorder takes: reliable and keep-all, so that a reader that falls behind a
-# burst (the joint-state stream) slows the writer down instead of losing samples
-RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+# what a recorder takes: reliable, keep-all and deep (a batch's joint-state stream comes
+# in one burst of thousands of samples: a reader whose history is full refuses samples,
+# and their repair waits for the writer's next heartbeat, seconds later)
+RECORD_QOS = QoSProfile(depth=20_000, history=HistoryPolicy.KEEP_ALL,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 # the joint-state stream and status: reliable, volatile, deep: a burst of the stream (a
