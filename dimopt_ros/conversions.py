@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import array
 import json
-from typing import Iterable, Optional
+from typing import Iterable, NamedTuple, Optional
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -16,7 +16,9 @@ from dimopt_msgs.msg import (CartesianPath, DesignCandidate, EvaluatedDesign,
                              OptimizationStatus, TorqueProfile)
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path as NavPath
+from rclpy.serialization import deserialize_message
 
+from .cdr import ENCAPSULATION_LE, CdrError, CdrReader, CdrWriter
 from .core.errors import InvalidParameterError
 from .core.evaluate import Evaluation, Material
 from .core.search import SearchResult
@@ -108,6 +110,20 @@ def path_from_nav(msg: NavPath) -> Path:
 
 
 # -- candidates -------------------------------------------------------------------------
+class CandidateData(NamedTuple):
+    """A DesignCandidate's fields (header left out), as read from its CDR bytes."""
+    run_id: str
+    candidate_id: int
+    path_id: str
+    evaluator: str
+    link_lengths: np.ndarray
+    mass_per_length: float
+    radius: float
+    gravity: float
+    elbow: str
+    want_gradient: bool
+
+
 def candidate_to_msg(run_id: str, candidate_id: int, links, material: Material,
                      path_id: str = '', evaluator: str = '',
                      want_gradient: bool = False) -> DesignCandidate:
@@ -117,6 +133,49 @@ def candidate_to_msg(run_id: str, candidate_id: int, links, material: Material,
                            mass_per_length=material.mass_per_length,
                            radius=material.radius, gravity=material.gravity,
                            elbow=material.elbow, want_gradient=want_gradient)
+
+
+def _header(w: CdrWriter) -> None:
+    """A std_msgs/Header of zero stamp and empty frame id."""
+    w.i32(0)
+    w.u32(0)
+    w.string('')
+
+
+def _skip_header(r: CdrReader) -> None:
+    r.i32('header.stamp.sec')
+    r.u32('header.stamp.nanosec')
+    r.string('header.frame_id')
+
+
+def candidate_to_cdr(run_id: str, candidate_id: int, links, material: Material,
+                     path_id: str = '', evaluator: str = '',
+                     want_gradient: bool = False) -> bytes:
+    """The CDR bytes of :func:`candidate_to_msg`'s message, to publish as they are."""
+    w = CdrWriter()
+    _header(w)
+    w.string(run_id)
+    w.u32(int(candidate_id))
+    w.string(path_id)
+    w.string(evaluator)
+    w.f64_array(np.asarray(links, dtype=float).reshape(3))
+    w.f64(material.mass_per_length)
+    w.f64(material.radius)
+    w.f64(material.gravity)
+    w.string(material.elbow)
+    w.boolean(want_gradient)
+    return w.bytes()
+
+
+def candidate_from_cdr(data: bytes) -> CandidateData:
+    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit."""
+    r = CdrReader(data, 'DesignCandidate')
+    _skip_header(r)
+    c = CandidateData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
+                      r.string('evaluator'), r.f64_array(3, 'link_lengths'),
+                      r.f64('mass_per_length'), r.f64('radius'), r.f64('gravity'),
+                      r.string('elbow'), r.boolean('want_gradient'))
+    return c
 
 
 def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
@@ -139,23 +198,98 @@ def _doubles(a) -> array.array:
     return array.array('d', np.ascontiguousarray(a, dtype=float).tobytes())
 
 
-def profile_to_msg(ev: Evaluation, i: int, candidate: DesignCandidate, path_id: str,
+class ProfileData(NamedTuple):
+    """A TorqueProfile's fields (header left out) with arrays as numpy arrays: what the
+    dynamics node serialises and what the optimiser reads back from CDR bytes."""
+    run_id: str
+    candidate_id: int
+    path_id: str
+    evaluator: str
+    link_lengths: np.ndarray
+    times: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    torques: np.ndarray
+    torque_jacobian: np.ndarray
+    velocity_jacobian: np.ndarray
+    objective: float
+    feasible: bool
+    reason: str
+
+
+_PROFILE_ARRAYS = ('times', 'positions', 'velocities', 'accelerations', 'torques',
+                   'torque_jacobian', 'velocity_jacobian')
+_NONE = np.zeros(0)
+
+
+def profile_data(ev: Evaluation, i: int, candidate, path_id: str, evaluator: str,
+                 objective_value: float) -> ProfileData:
+    """The answer to ``candidate`` (a DesignCandidate or CandidateData): design ``i`` of
+    ``ev``; motion and torques only if it is feasible, jacobians only if computed."""
+    ok = bool(ev.feasible[i])
+    grad = ok and ev.dtau is not None
+    return ProfileData(
+        candidate.run_id, int(candidate.candidate_id), path_id, evaluator,
+        np.asarray(ev.links[i], dtype=float), np.asarray(ev.times, dtype=float),
+        ev.q[i] if ok else _NONE, ev.qd[i] if ok else _NONE, ev.qdd[i] if ok else _NONE,
+        ev.tau[i] if ok else _NONE, ev.dtau[i] if grad else _NONE,
+        ev.dqd[i] if grad else _NONE, float(objective_value) if ok else 0.0, ok,
+        ev.reasons[i])
+
+
+def profile_to_msg(ev: Evaluation, i: int, candidate, path_id: str,
                    evaluator: str, objective_value: float) -> TorqueProfile:
-    msg = TorqueProfile(run_id=candidate.run_id, candidate_id=candidate.candidate_id,
-                        path_id=path_id, evaluator=evaluator,
-                        link_lengths=ev.links[i], feasible=bool(ev.feasible[i]),
-                        reason=ev.reasons[i])
-    msg.times = _doubles(ev.times)
-    if ev.feasible[i]:
-        msg.positions = _doubles(ev.q[i])
-        msg.velocities = _doubles(ev.qd[i])
-        msg.accelerations = _doubles(ev.qdd[i])
-        msg.torques = _doubles(ev.tau[i])
-        msg.objective = float(objective_value)
-        if ev.dtau is not None:
-            msg.torque_jacobian = _doubles(ev.dtau[i])
-            msg.velocity_jacobian = _doubles(ev.dqd[i])
+    p = profile_data(ev, i, candidate, path_id, evaluator, objective_value)
+    msg = TorqueProfile(run_id=p.run_id, candidate_id=p.candidate_id, path_id=p.path_id,
+                        evaluator=p.evaluator, link_lengths=p.link_lengths,
+                        objective=p.objective, feasible=p.feasible, reason=p.reason)
+    for name in _PROFILE_ARRAYS:
+        setattr(msg, name, _doubles(getattr(p, name)))
     return msg
+
+
+def profile_to_cdr(p: ProfileData) -> bytes:
+    """The CDR bytes of the TorqueProfile holding ``p`` (zero header stamp)."""
+    w = CdrWriter()
+    _header(w)
+    w.string(p.run_id)
+    w.u32(p.candidate_id)
+    w.string(p.path_id)
+    w.string(p.evaluator)
+    w.f64_array(p.link_lengths)
+    for name in _PROFILE_ARRAYS:
+        w.f64_sequence(getattr(p, name))
+    w.f64(p.objective)
+    w.boolean(p.feasible)
+    w.string(p.reason)
+    return w.bytes()
+
+
+def profile_from_cdr(data: bytes) -> ProfileData:
+    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit;
+    array contents are checked by :func:`evaluation_from_profiles`."""
+    r = CdrReader(data, 'TorqueProfile')
+    _skip_header(r)
+    p = ProfileData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
+                    r.string('evaluator'), r.f64_array(3, 'link_lengths'),
+                    *(r.f64_sequence(name) for name in _PROFILE_ARRAYS),
+                    r.f64('objective'), r.boolean('feasible'), r.string('reason'))
+    return p
+
+
+def from_wire(data: bytes, msg_type):
+    """A message from the bytes DDS delivered. DesignCandidate and TorqueProfile (the
+    loop's high-rate types) in little endian (every x86/ARM host) are read directly into
+    :class:`CandidateData` / :class:`ProfileData`; the rest by rclpy. Raises
+    :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit."""
+    fast = {DesignCandidate: candidate_from_cdr, TorqueProfile: profile_from_cdr}
+    if msg_type in fast and data[:2] == ENCAPSULATION_LE[:2]:
+        return fast[msg_type](data)
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception as e:           # noqa: BLE001 - whatever rclpy raises for bad bytes
+        raise CdrError(f'{msg_type.__name__}: cannot be deserialised: {e}') from e
 
 
 def infeasible_profile(candidate: DesignCandidate, path_id: str, evaluator: str,
@@ -165,53 +299,45 @@ def infeasible_profile(candidate: DesignCandidate, path_id: str, evaluator: str,
                          link_lengths=candidate.link_lengths, reason=reason)
 
 
-def _array(msg, name: str, n: int, per: int) -> np.ndarray:
-    a = np.asarray(getattr(msg, name), dtype=float)
-    if a.size != n * per:
-        raise InvalidParameterError(name, a.size, f'must hold {per} values per sample '
-                                    f'({n * per})')
-    if not np.all(np.isfinite(a)):
-        raise InvalidParameterError(name, 'non-finite', 'must be finite')
-    return a.reshape((n, 3) if per == 3 else (n, 3, 3))
+_PER_SAMPLE = (('q', 'positions', 3), ('qd', 'velocities', 3),
+               ('qdd', 'accelerations', 3), ('tau', 'torques', 3))
+_JACOBIANS = (('dtau', 'torque_jacobian', 9), ('dqd', 'velocity_jacobian', 9))
 
 
-def evaluation_from_profiles(links, profiles: Iterable[TorqueProfile],
+def evaluation_from_profiles(links, profiles: Iterable,
                              gradient: bool) -> Evaluation:
-    """Stack D profiles (answers for designs ``links`` D x 3, in order) into an
-    :class:`Evaluation`, validating every array."""
+    """Stack D profiles (TorqueProfile or :class:`ProfileData`: answers for designs
+    ``links`` D x 3, in order) into an :class:`Evaluation`, every array checked (size
+    and finiteness, for all profiles at once); raises naming the bad field."""
     profiles = list(profiles)
     links = np.asarray(links, dtype=float)
-    times = None
-    for p in profiles:
-        if p.feasible:
-            times = np.asarray(p.times, dtype=float)
-            break
-    n = 0 if times is None else times.shape[0]
-    D = len(profiles)
-    q = np.zeros((D, n, 3))
-    qd, qdd, tau = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
-    dqd = np.zeros((D, n, 3, 3)) if gradient else None
-    dtau = np.zeros((D, n, 3, 3)) if gradient else None
-    feasible = np.zeros(D, dtype=bool)
-    reasons = []
-    for i, p in enumerate(profiles):
-        reasons.append(p.reason)
-        if not p.feasible:
-            continue
-        if len(p.times) != n or not np.array_equal(np.asarray(p.times), times):
-            raise InvalidParameterError('times', len(p.times),
-                                        'profiles of one batch must share their times')
-        q[i] = _array(p, 'positions', n, 3)
-        qd[i] = _array(p, 'velocities', n, 3)
-        qdd[i] = _array(p, 'accelerations', n, 3)
-        tau[i] = _array(p, 'torques', n, 3)
-        if gradient:
-            dtau[i] = _array(p, 'torque_jacobian', n, 9)
-            dqd[i] = _array(p, 'velocity_jacobian', n, 9)
-        feasible[i] = True
-    if times is None:
-        times = np.zeros(0)
-    return Evaluation(links, times, q, qd, qdd, tau, dqd, dtau, feasible, tuple(reasons))
+    ok = [i for i, p in enumerate(profiles) if p.feasible]
+    times = np.asarray(profiles[ok[0]].times, dtype=float) if ok else np.zeros(0)
+    n = times.shape[0]
+    if any(np.size(profiles[i].times) != n for i in ok) or not np.array_equal(
+            np.array([profiles[i].times for i in ok]).reshape(len(ok), n),
+            np.broadcast_to(times, (len(ok), n))):
+        raise InvalidParameterError('times', n, 'profiles of one batch must share their '
+                                    'times')
+    fields = {}
+    for key, name, per in _PER_SAMPLE + (_JACOBIANS if gradient else ()):
+        sizes = [np.size(getattr(profiles[i], name)) for i in ok]
+        bad = next((k for k in sizes if k != n * per), None)
+        if bad is not None:
+            raise InvalidParameterError(name, bad, f'must hold {per} values per sample '
+                                        f'({n * per})')
+        out = np.zeros((len(profiles), n) + ((3,) if per == 3 else (3, 3)))
+        if ok:
+            out[ok] = np.array([getattr(profiles[i], name) for i in ok]).reshape(
+                (len(ok),) + out.shape[1:])
+        if not np.isfinite(out).all():
+            raise InvalidParameterError(name, 'non-finite', 'must be finite')
+        fields[key] = out
+    feasible = np.zeros(len(profiles), dtype=bool)
+    feasible[ok] = True
+    return Evaluation(links, times, fields['q'], fields['qd'], fields['qdd'], fields['tau'],
+                      fields.get('dqd'), fields.get('dtau'), feasible,
+                      tuple(p.reason for p in profiles))
 
 
 def header_frame_id(cdr: bytes) -> str:

@@ -18,9 +18,9 @@ from typing import Callable, Optional
 import numpy as np
 from dimopt_msgs.msg import DesignCandidate, TorqueProfile
 
-from .conversions import candidate_to_msg, evaluation_from_profiles
+from .conversions import candidate_to_cdr, evaluation_from_profiles
 from .core.errors import DimoptError, EvaluationError
-from .core.evaluate import Evaluation, Material, stack_evaluations
+from .core.evaluate import Evaluation, Material
 
 NAMES_TTL = 0.5      # [s] how long a graph query of the dynamics nodes is reused
 
@@ -126,15 +126,10 @@ class GraphEvaluator:
                 self.ignored['duplicate'] += 1
                 return
             links, gradient = self._sent[msg.candidate_id]
-            if not np.array_equal(np.asarray(msg.link_lengths), links):
+            if np.asarray(msg.link_lengths, dtype=float).tobytes() != links.tobytes():
                 self.ignored['mismatched'] += 1
                 return
-            try:
-                answer = evaluation_from_profiles(links[None, :], [msg], gradient)
-            except DimoptError:
-                self.ignored['malformed'] += 1
-                return
-            self._pending[msg.candidate_id] = answer
+            self._pending[msg.candidate_id] = msg    # checked with its batch, at once
             self.counts[msg.evaluator] += 1
             self._suspect.discard(msg.evaluator)
             self._missing -= 1
@@ -173,20 +168,43 @@ class GraphEvaluator:
                 self._sent[cid] = (L.copy(), gradient)
             self._missing = len(ids)
         try:
-            answers = self._collect(ids, links, gradient)
+            for attempt in range(self.retries + 1):
+                answers = self._collect(ids, links, gradient)
+                try:
+                    return evaluation_from_profiles(links, answers, gradient)
+                except DimoptError as e:
+                    if not self._malformed(ids, links, answers, gradient):
+                        raise EvaluationError(
+                            f'torque profiles of one batch disagree: {e}') from e
+                    error = e
+            raise EvaluationError(f'malformed torque profiles after {self.retries} '
+                                  f're-sends: {error}')
         finally:                # answers that come late are stale, whatever happened
             with self._cond:
                 for c in ids:
                     self._pending.pop(c, None)
                     self._sent.pop(c, None)
-        try:
-            return stack_evaluations(links, answers)
-        except DimoptError as e:
-            raise EvaluationError(f'torque profiles of one batch disagree: {e}') from e
+
+    def _malformed(self, ids: list, links, answers: list, gradient: bool) -> int:
+        """Forget (and count) the answers that are malformed on their own, so that they
+        are asked again; how many there were."""
+        bad = []
+        for c, L, p in zip(ids, links, answers):
+            try:
+                evaluation_from_profiles(L[None, :], [p], gradient)
+            except DimoptError:
+                bad.append(c)
+        with self._cond:
+            for c in bad:
+                self._pending[c] = None
+                self.ignored['malformed'] += 1
+            self._missing = len(bad)
+        return len(bad)
 
     def _collect(self, ids: list, links, gradient: bool) -> list:
         names = self._names()
-        sent = {cid: self._send(cid, L, gradient, names, '') for cid, L in zip(ids, links)}
+        sent = {cid: self._send(cid, L, gradient, names, '')    # those without an answer
+                for cid, L in zip(ids, links) if self._pending[cid] is None}
         for attempt in range(self.retries + 1):
             deadline = time.monotonic() + self.timeout
             with self._cond:
@@ -215,6 +233,6 @@ class GraphEvaluator:
 
     def _send(self, cid: int, links, gradient: bool, names: list, avoid: str) -> str:
         name = self._assign(names, avoid)
-        self._publish(candidate_to_msg(self.run_id, cid, links, self.material, self.path_id,
+        self._publish(candidate_to_cdr(self.run_id, cid, links, self.material, self.path_id,
                                        name, gradient))
         return name

@@ -116,10 +116,14 @@ class RunSession:
 
     # -- the worker -----------------------------------------------------------------
     def _send(self, key: str, msg) -> None:
+        """Publish ``msg`` (a message, or its CDR bytes) on ``key`` and record it."""
         self.publish[key](msg)
         if self.recorder is not None:
             spec = LOOP_TOPICS[key]
-            self.recorder.record(self.topics[key], msg, spec[2])
+            if isinstance(msg, bytes):
+                self.recorder.record_raw(self.topics[key], spec[0], msg, spec[2])
+            else:
+                self.recorder.record(self.topics[key], msg, spec[2])
 
     def _status(self, state: str, problem: Optional[Problem], message: str = '') -> None:
         best = problem.best() if problem is not None else None

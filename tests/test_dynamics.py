@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dimopt_ros.core.errors import InvalidParameterError
-from dimopt_ros.core.evaluate import Material, evaluate, stack_evaluations
+from dimopt_ros.core.evaluate import Material, evaluate
 from dimopt_ros.core.kinematics import forward_kinematics
 from dimopt_ros.core.objective import OBJECTIVES, objective, trapezoid_weights
 from dimopt_ros.core.pinocchio_backend import build_model
@@ -122,23 +121,3 @@ def test_link_one_only_spins_about_z0():
     ev = evaluate(path, [1.0, 0.9, 0.8], Material(gravity=9.81))
     assert np.max(np.abs(ev.tau[0][:, 0])) < 1e-12
     assert np.max(np.abs(ev.tau[0][:, 1])) > 1.0
-
-
-@pytest.mark.parametrize('gradient', [False, True])
-def test_single_evaluations_stack_into_the_batch_one(gradient):
-    """What the optimiser node assembles from one answer per design equals evaluating
-    the designs as one batch, infeasible rows (zero, with their reason) included."""
-    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=30))
-    links = np.array([[1.0, 1.0, 0.9], [1.0, 0.3, 0.3], [1.0, 1.2, 1.1]])
-    mat = Material(gravity=9.81)
-    batch = evaluate(path, links, mat, gradient=gradient)
-    parts = [evaluate(path, L, mat, gradient=gradient) for L in links]
-    got = stack_evaluations(links, parts)
-    assert list(got.feasible) == [True, False, True] and got.reasons == batch.reasons
-    for name in ('q', 'qd', 'qdd', 'tau') + (('dqd', 'dtau') if gradient else ()):
-        np.testing.assert_allclose(getattr(got, name), getattr(batch, name), rtol=1e-12,
-                                   atol=1e-12)
-    other = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=2.0, samples=30))
-    with pytest.raises(InvalidParameterError) as e:
-        stack_evaluations(links[[0, 2]], [parts[0], evaluate(other, links[2], mat)])
-    assert e.value.field == 'times'

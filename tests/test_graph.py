@@ -298,3 +298,66 @@ def test_autostart_runs_once_the_path_is_in(procs, ros):
                 method='slsqp', record=False)
     out = loop.result('auto')
     assert out['success'] and out['recording'] == ''
+
+
+def test_a_lane_serves_its_subscription_outside_the_executor(ros):
+    """The hot path's subscriptions (runner.Lane) are taken by a thread of their own
+    while the executor spins (it must not take them); they match like any other; close()
+    ends the thread."""
+    import threading
+
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    from dimopt_ros.nodes.runner import Lane
+    got, threads = [], set()
+
+    def take(batch):
+        threads.add(threading.current_thread().name)
+        got.extend(batch)
+    lane = Lane(ros.node('lane_owner'), String, 'test/lane', WORK_QOS, take)
+    pub = ros.node('lane_talker').create_publisher(String, 'test/lane', WORK_QOS)
+    ros.spin_until(lambda: pub.get_subscription_count() == 1, what='the lane to match')
+    for i in range(50):
+        pub.publish(String(data=str(i)))
+    ros.spin_until(lambda: len(got) == 50, what=lambda: f'50 messages, got {len(got)}')
+    assert [deserialize_message(b, String).data for b in got] == [str(i) for i in range(50)]
+    assert threads == {'lane /test/lane'}
+    lane.close()
+    assert not lane._thread.is_alive()
+
+
+def test_malformed_answers_are_asked_again_and_then_fail_the_batch():
+    """The optimiser's evaluator checks a batch's answers at once; an answer malformed on
+    its own is counted and its candidate re-sent; one that stays malformed fails the
+    batch after the re-sends. (The evaluator's publish is answered here directly by the
+    core's evaluation, no DDS: the DDS side is the tests above.)"""
+    from dimopt_ros import conversions as cv
+    from dimopt_ros.core.errors import EvaluationError
+    from dimopt_ros.graph_evaluator import GraphEvaluator
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=21))
+    links = np.array([[1.0, 1.0, 0.9], [1.0, 1.1, 1.0], [1.0, 0.2, 0.2]])
+    asked: list = []
+
+    def answer(data, broken):
+        c = cv.from_wire(data, DesignCandidate)
+        asked.append(c.candidate_id)
+        ev = evaluate(path, c.link_lengths[None, :], gradient=c.want_gradient)
+        p = cv.profile_data(ev, 0, c, 'p', '/fake', 1.0)
+        if broken(c.candidate_id, asked.count(c.candidate_id)):
+            p = p._replace(torques=p.torques.ravel()[:5])
+        evaluator.on_profile(p)
+    evaluator = GraphEvaluator('r', 'p', Material(),
+                               lambda d: answer(d, lambda c, n: c == 1 and n == 1),
+                               lambda: ['/fake'], timeout=5.0, retries=2)
+    got = evaluator(links, gradient=True)
+    want = evaluate(path, links, gradient=True)
+    assert asked == [0, 1, 2, 1] and evaluator.ignored['malformed'] == 1
+    assert list(got.feasible) == [True, True, False]
+    for name in ('tau', 'dtau', 'q', 'dqd'):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    evaluator._publish = lambda d: answer(d, lambda c, n: c == 3)    # ids go on: 3, 4
+    asked.clear()
+    with pytest.raises(EvaluationError, match='malformed torque profiles after 2 re-sends'):
+        evaluator(links[:2], gradient=False)
+    assert asked == [3, 4, 3, 3]

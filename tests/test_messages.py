@@ -113,6 +113,74 @@ def test_malformed_profiles_are_refused_naming_the_field(field, value):
     assert e.value.field == field
 
 
+@pytest.mark.parametrize('run_id', ['r', 'run-7', 'a-run-id-of-odd-length', 'é'])
+def test_candidate_cdr_is_what_rclpy_reads_and_writes(run_id):
+    """The optimiser writes candidates and the dynamics node reads them as CDR bytes of
+    its own: rclpy must read ours as the message, ours must read rclpy's, for strings of
+    every alignment."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    mat = Material(mass_per_length=2.0, radius=0.05, gravity=9.81, elbow='down')
+    msg = cv.candidate_to_msg(run_id, 4, [1.0, 0.7, 0.6], mat, 'p' * len(run_id), '/dyn',
+                              True)
+    ours = cv.candidate_to_cdr(run_id, 4, [1.0, 0.7, 0.6], mat, 'p' * len(run_id), '/dyn',
+                               True)
+    assert deserialize_message(ours, dm.DesignCandidate) == msg
+    back = cv.from_wire(serialize_message(msg), dm.DesignCandidate)
+    assert back._replace(link_lengths=list(back.link_lengths)) == cv.CandidateData(
+        run_id, 4, 'p' * len(run_id), '/dyn', [1.0, 0.7, 0.6], 2.0, 0.05, 9.81, 'down', True)
+    assert cv.candidate_from_msg(back)[1] == mat
+
+
+@pytest.mark.parametrize('gradient', [False, True])
+def test_profile_cdr_round_trips_and_stacks_into_the_batch_evaluation(gradient):
+    """Profiles written as CDR by the dynamics node are read by rclpy as the message
+    profile_to_msg builds, and rclpy's bytes are read back by ours; the optimiser's
+    stacking of one answer per design equals the batch evaluation, infeasible rows
+    (zero, with their reason) included."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    path = _path()
+    links = np.array([[1.0, 1.0, 0.9], [1.0, 0.2, 0.2], [1.0, 1.2, 1.1]])
+    ev = evaluate(path, links, Material(gravity=9.81), gradient=gradient)
+    cand = cv.candidate_to_msg('run-3', 1, links[0], Material(), 'p')
+    datas = [cv.profile_data(ev, i, cand, 'p', '/dyn', 2.5) for i in range(3)]
+    wire = [cv.profile_to_cdr(d) for d in datas]
+    msgs = [cv.profile_to_msg(ev, i, cand, 'p', '/dyn', 2.5) for i in range(3)]
+    assert [deserialize_message(b, dm.TorqueProfile) for b in wire] == msgs
+    back = [cv.from_wire(serialize_message(m), dm.TorqueProfile) for m in msgs]
+    for d, b in zip(datas, back):
+        for name in d._fields:
+            assert np.array_equal(np.ravel(getattr(d, name)), np.ravel(getattr(b, name)))
+    got = cv.evaluation_from_profiles(links, back, gradient)
+    assert list(got.feasible) == [True, False, True] and got.reasons == ev.reasons
+    for name in ('q', 'qd', 'qdd', 'tau') + (('dqd', 'dtau') if gradient else ()):
+        assert np.array_equal(getattr(got, name), getattr(ev, name)), name
+    other = evaluate(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=2.0,
+                                        samples=20)), links[2])
+    late = cv.profile_data(other, 0, cand, 'p', '/dyn', 1.0)
+    with pytest.raises(InvalidParameterError) as e:
+        cv.evaluation_from_profiles(links[[0, 2]], [back[0], late], gradient)
+    assert e.value.field == 'times'
+
+
+def test_bytes_that_are_not_the_message_raise_naming_the_field():
+    from dimopt_ros.cdr import CdrError
+    path = _path()
+    ev = evaluate(path, [1.0, 1.0, 0.9])
+    cand = cv.candidate_to_msg('r', 1, ev.links[0], Material())
+    wire = cv.profile_to_cdr(cv.profile_data(ev, 0, cand, 'p', '/dyn', 1.0))
+    with pytest.raises(CdrError, match=r'TorqueProfile\.velocities: message ends'):
+        cv.from_wire(wire[:1200], dm.TorqueProfile)
+    huge = bytearray(wire)
+    offset = wire.index((21).to_bytes(4, 'little'))       # the times count
+    huge[offset:offset + 4] = (10 ** 9).to_bytes(4, 'little')
+    with pytest.raises(CdrError, match=r'TorqueProfile\.times: message ends'):
+        cv.from_wire(bytes(huge), dm.TorqueProfile)
+    with pytest.raises(CdrError, match='DesignCandidate'):
+        cv.from_wire(b'\0\0\0\0garbage', dm.DesignCandidate)       # big endian: rclpy's
+    with pytest.raises(CdrError, match='DesignCandidate'):
+        cv.from_wire(b'', dm.DesignCandidate)
+
+
 def _stream(run_id='r', candidate=1, stamp=50.0):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState

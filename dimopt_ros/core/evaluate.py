@@ -130,31 +130,6 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
     return Evaluation(links, path.times, feasible=feasible, reasons=reasons, **out)
 
 
-def stack_evaluations(links, parts) -> Evaluation:
-    """One :class:`Evaluation` of D designs ``links`` (D x 3) from D single-design ones
-    (those of infeasible designs may hold no samples); their times must agree."""
-    parts = list(parts)
-    feasible = np.array([bool(p.feasible[0]) for p in parts], dtype=bool)
-    ref = next((p for p in parts if p.feasible[0]), parts[0])
-    shape = (len(parts), ref.times.shape[0])
-    for p in parts:
-        if p.feasible[0] and not np.array_equal(p.times, ref.times):
-            raise InvalidParameterError('times', p.times.shape[0],
-                                        'evaluations of one batch must share their times')
-
-    def join(name):
-        if getattr(ref, name) is None:
-            return None
-        out = np.zeros(shape + getattr(ref, name).shape[2:])
-        for i in np.flatnonzero(feasible):
-            out[i] = getattr(parts[i], name)[0]
-        return out
-
-    return Evaluation(np.asarray(links, dtype=float), ref.times, join('q'), join('qd'),
-                      join('qdd'), join('tau'), join('dqd'), join('dtau'), feasible,
-                      tuple(p.reasons[0] for p in parts))
-
-
 def _evaluate_pinocchio(path, geo, links, material, feasible, reasons) -> Evaluation:
     from .pinocchio_backend import rnea_torques
     D, N = links.shape[0], path.samples

@@ -13,6 +13,7 @@ node keeps serving.
 from __future__ import annotations
 
 import sys
+import threading
 from collections import Counter, OrderedDict
 
 import numpy as np
@@ -22,15 +23,16 @@ from nav_msgs.msg import Path as NavPath
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..conversions import (candidate_from_msg, infeasible_profile, joint_state_cdr,
-                           path_from_msg, path_from_nav, profile_to_msg)
+from ..conversions import (candidate_from_msg, from_wire, infeasible_profile,
+                           joint_state_cdr, path_from_msg, path_from_nav, profile_data,
+                           profile_to_cdr)
 from ..core.errors import DimoptError
 from ..core.evaluate import evaluate
 from ..core.objective import objective
 from ..interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_JOINT_STATES,
                           TOPIC_PATH, TOPIC_PATH_INPUT, TOPIC_PROFILES, WORK_QOS)
 from ..params import declare
-from .runner import run_node, take_queued
+from .runner import Lane, run_node
 
 
 class DynamicsNode(Node):
@@ -45,19 +47,20 @@ class DynamicsNode(Node):
                               'evaluated at once, at most (bounds memory)', 1, 10 ** 9)
         self.name = self.get_fully_qualified_name()
         self.paths: OrderedDict = OrderedDict()
-        self.latest = None
+        self.latest, self.served = None, 0
         self.rejected: Counter = Counter()
-        self.served = 0
+        self._lock = threading.Lock()
         self.create_subscription(CartesianPath, TOPIC_PATH, self._on_path, LATCHED_QOS)
         self.create_subscription(NavPath, TOPIC_PATH_INPUT, self._on_nav_path, 10)
-        self._candidates = self.create_subscription(DesignCandidate, TOPIC_CANDIDATES,
-                                                    self._on_candidate, WORK_QOS)
         self._profiles = self.create_publisher(TorqueProfile, TOPIC_PROFILES, WORK_QOS)
         self._states = self.create_publisher(JointState, TOPIC_JOINT_STATES, STREAM_QOS) \
             if self._stream else None      # no publisher: nobody waits for a stream
+        self._lane = Lane(self, DesignCandidate, TOPIC_CANDIDATES, WORK_QOS,
+                          self._on_candidates)       # served by a thread of its own
 
     def _reject(self, kind: str, reason: str) -> None:
-        self.rejected[kind] += 1
+        with self._lock:          # from the executor's thread and the lane's
+            self.rejected[kind] += 1
         self.get_logger().warning(f'rejected {kind} ({self.rejected[kind]} so far): {reason}')
 
     def _store(self, path_id: str, path) -> None:
@@ -79,13 +82,24 @@ class DynamicsNode(Node):
         except DimoptError as e:
             self._reject('path', f'nav_msgs/Path: {e}')
 
-    def _on_candidate(self, msg: DesignCandidate) -> None:
+    def destroy_node(self) -> None:
+        self._lane.close()
+        super().destroy_node()
+
+    def _on_candidates(self, batch: list) -> None:
+        """From the lane's thread: every candidate waiting (CDR bytes)."""
+        paths, latest = dict(self.paths), self.latest    # the executor may add a path
         batches: dict = {}        # (path id, material, gradient) -> [(candidate, links)]
-        for m in [msg] + take_queued(self._candidates):
+        for data in batch:
+            try:
+                m = from_wire(data, DesignCandidate)
+            except DimoptError as e:
+                self._reject('candidate', str(e))
+                continue
             if m.evaluator and m.evaluator != self.name:
                 continue
-            path_id = m.path_id or self.latest
-            if path_id not in self.paths:
+            path_id = m.path_id or latest
+            if path_id not in paths:
                 self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: '
                              f'unknown path {m.path_id!r}')
                 continue
@@ -96,17 +110,17 @@ class DynamicsNode(Node):
                 continue
             batches.setdefault((path_id, material, m.want_gradient), []).append((m, links))
         for (path_id, material, gradient), items in batches.items():
-            step = max(1, self._batch // self.paths[path_id].samples)   # bounded memory
+            step = max(1, self._batch // paths[path_id].samples)   # bounded memory
             for k in range(0, len(items), step):
-                self._serve(path_id, material, gradient, items[k:k + step])
+                self._serve(paths[path_id], path_id, material, gradient, items[k:k + step])
 
     def _refuse(self, m: DesignCandidate, path_id: str, reason: str) -> None:
         self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: {reason}')
         self._profiles.publish(infeasible_profile(m, path_id, self.name, reason))
 
-    def _serve(self, path_id: str, material, gradient: bool, items: list) -> None:
+    def _serve(self, path, path_id: str, material, gradient: bool, items: list) -> None:
         try:
-            ev = evaluate(self.paths[path_id], np.array([links for _, links in items]),
+            ev = evaluate(path, np.array([links for _, links in items]),
                           material, gradient=gradient)
         except DimoptError as e:
             for m, _ in items:
@@ -115,10 +129,10 @@ class DynamicsNode(Node):
         values, _ = objective('effort', ev.times, ev.tau, ev.qd)
         stream = self._states is not None and self._states.get_subscription_count() > 0
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        profiles = [profile_to_msg(ev, i, m, path_id, self.name, float(values[i]))
+        profiles = [profile_data(ev, i, m, path_id, self.name, float(values[i]))
                     for i, (m, _) in enumerate(items)]
         for profile in profiles:          # the answers first, then the (long) stream
-            self._profiles.publish(profile)
+            self._profiles.publish(profile_to_cdr(profile))
             self.served += 1
         for profile in profiles if stream else ():
             try:

@@ -19,16 +19,15 @@ from typing import Optional
 
 from dimopt_msgs.msg import RunRequest
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 
-from ..conversions import header_frame_id, run_request_overrides
+from ..conversions import from_wire, header_frame_id, run_request_overrides
 from ..core.errors import DimoptError
 from ..graph_evaluator import Handshake, dynamics_nodes, publishers
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession, ping_design
-from .runner import run_node, take_queued
+from .runner import Lane, run_node, take_queued
 
 
 class OptimizerNode(Node):
@@ -53,24 +52,29 @@ class OptimizerNode(Node):
         self._subs = {k: self.create_subscription(
             cls, topic, lambda data, k=k: self._on_raw(k, data),
             qos if k == 'path' else RECORD_QOS, raw=True)
-            for k, (cls, topic, qos) in TOPICS.items() if k in record}
+            for k, (cls, topic, qos) in TOPICS.items() if k in record - {'profiles'}}
+        self._lane = Lane(self, *TOPICS['profiles'][:2], RECORD_QOS,    # the hot path
+                          lambda batch: self._on_raw('profiles', None, batch))
+        self._subs['profiles'] = self._lane.sub
         self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
         if self.get_parameter('autostart').value:
             self.start_run(self.get_parameter('run_id').value)
 
-    def _on_raw(self, key: str, data: bytes) -> None:
+    def _on_raw(self, key: str, data: Optional[bytes], batch: Optional[list] = None) -> None:
         """Every subscription is raw: the bytes are recorded as DDS delivered them."""
-        for d in [data] + take_queued(self._subs[key]):
+        for d in batch or [data] + take_queued(self._subs[key]):
             self._take(key, d)
 
     def _take(self, key: str, data: bytes) -> None:
         self.received[key] += 1
-        if key == 'joint_states':      # high rate: only its header is read
-            msg = header_frame_id(data)
-            if self._handshake.on_joint_state(msg):
-                return
-        else:
-            msg = deserialize_message(data, TOPICS[key][0])
+        try:       # the stream has a high rate: only its header is read
+            msg = header_frame_id(data) if key == 'joint_states' else from_wire(
+                data, TOPICS[key][0])
+        except DimoptError:
+            self.ignored['malformed'] += 1
+            return
+        if key == 'joint_states' and self._handshake.on_joint_state(msg):
+            return
         if key == 'path':
             self.path = (msg, data)
         if key == 'profiles' and self._handshake.on_profile(msg):
@@ -137,6 +141,7 @@ class OptimizerNode(Node):
     def destroy_node(self) -> None:
         if self.session is not None:
             self.session.cancel('the optimiser node shut down')
+        self._lane.close()
         super().destroy_node()
 
 

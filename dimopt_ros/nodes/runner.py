@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 from typing import Callable, Optional, Sequence
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 from ..core.errors import DimoptError
@@ -59,3 +62,66 @@ def take_queued(sub, limit: int = 1000) -> list:
                 break
             out.append(got[0])
     return out
+
+
+class _Unscheduled(CallbackGroup):
+    """A callback group no executor may execute: its entities are a Lane's."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class Lane:
+    """A raw subscription of the loop's hot path, served by a thread of its own instead of
+    the executor: rclpy's executor rebuilds its wait set from every entity of the node
+    for each wake-up (parameter services, events, ...), about 0.3 ms, twice per round
+    trip of the loop. The thread waits on this subscription alone and hands
+    ``callback`` every message waiting (CDR bytes), from that thread. It is an ordinary
+    subscription for the graph (``ros2 topic info``, matching, QoS). ``close()`` before
+    the node is destroyed."""
+
+    WAIT = 0.5      # [s] longest wait before the thread checks that it should go on
+
+    def __init__(self, node: Node, msg_type, topic: str, qos,
+                 callback: Callable[[list], None]) -> None:
+        group = _Unscheduled()
+        self.sub = node.create_subscription(msg_type, topic, lambda _: None, qos,
+                                            callback_group=group, raw=True)
+        self._wake = node.create_guard_condition(lambda: None, callback_group=group)
+        self._node, self._callback, self._open = node, callback, True
+        self._thread = threading.Thread(target=self._serve, daemon=True,
+                                        name=f'lane {self.sub.topic_name}')
+        self._thread.start()
+
+    def _serve(self) -> None:
+        context = self._node.context
+        wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 0, context.handle)
+        try:
+            while self._open and context.ok():
+                with self.sub.handle, self._wake.handle:
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(self.sub.handle)
+                    wait_set.add_guard_condition(self._wake.handle)
+                    wait_set.wait(int(self.WAIT * 1e9))
+                batch = take_queued(self.sub) if self._open else []
+                if batch:
+                    try:
+                        self._callback(batch)
+                    except Exception as e:     # noqa: BLE001 - the lane must go on serving
+                        self._node.get_logger().error(
+                            f'{self.sub.topic_name}: {type(e).__name__}: {e}')
+        except Exception as e:     # noqa: BLE001 - shutdown under way: nothing to serve
+            if self._open and context.ok():
+                self._node.get_logger().error(f'{self.sub.topic_name}: lane ended: {e}')
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self._wake.trigger()
+            self._thread.join(timeout=5.0)
