@@ -1,12 +1,13 @@
 """Benchmark of the design loop over ROS 2; prints ratios against in-process runs.
 
 1. wall time of one optimisation through the graph (request to result) vs the same
-   optimisation in-process (goal: <= 3x), for slsqp and global;
+   optimisation in-process (goal: <= 3x), for slsqp and global; the probe listens to
+   the results only (a listener of every torque profile takes its share of the 2 cores);
 2. torque-profile round trips per second (candidate out, profile back), one at a time
    and in batches of 100;
-3. the same global run not recorded and recorded (the same processes, run by run in
-   turn), and recorded with the joint-state stream (goal: <= 10 % slower), and the
-   recording's bytes per evaluation.
+3. the same global run not recorded, recorded without and with the joint-state stream
+   (the same processes, run by run in turn; goal: <= 10 % slower), and the recording's
+   bytes per evaluation.
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
@@ -52,8 +53,7 @@ class Probe:
         self.node.create_subscription(OptimizationResult, TOPIC_RESULT,
                                       lambda m: self.results.setdefault(m.run_id, m),
                                       LATCHED_QOS)
-        self.node.create_subscription(TorqueProfile, TOPIC_PROFILES, self.answers.append,
-                                      WORK_QOS)
+        self.answering = None     # a listener of the profiles: only while it counts them
         self.request = self.node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
         self.cands = self.node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
 
@@ -112,22 +112,25 @@ def main() -> None:
     try:
         with graph(probe, record=False):
             print('one optimisation (N = 100), through the graph (not recorded) vs in-process')
-            print(f'  (median of {REPEAT} runs each, after a warm-up run)')
+            print(f'  (median of {3 * REPEAT} runs each, in turn, after a warm-up run)')
             for method in ('slsqp', 'global'):
                 case = Case(spec, Material(), SearchSettings(method=method))
-                local, times = None, []
-                for _ in range(REPEAT):
+                local, times, runs = None, [], []
+                for i in range(3 * REPEAT):     # in turn: the machine's moods hit both
                     t0 = time.perf_counter()
                     local = case.solve()
                     times.append(time.perf_counter() - t0)
+                    runs.append(probe.run(f'bench-{method}-{i}', method))
                 t_local = statistics.median(times)
-                runs = [probe.run(f'bench-{method}-{i}', method) for i in range(REPEAT)]
                 t_graph, r = statistics.median(t for t, _ in runs), runs[-1][1]
                 same = max(abs(a - b) for a, b in zip(r.links, local.links)) < 1e-6
                 print(f'  {method:6s}: in-process {t_local * 1e3:8.1f} ms, graph '
                       f'{t_graph * 1e3:8.1f} ms, ratio {t_graph / t_local:6.1f}x '
                       f'(goal <= 3x); {r.evaluations} evaluations, same optimum: {same}')
             mat = Material()
+            probe.answering = probe.node.create_subscription(     # not there in the runs
+                TorqueProfile, TOPIC_PROFILES, probe.answers.append, WORK_QOS)
+            probe.spin_until(lambda: probe.answering.get_publisher_count() >= 1)
             for batch in (1, 100):
                 probe.answers.clear()
                 total = 300
@@ -140,24 +143,29 @@ def main() -> None:
                 dt = time.perf_counter() - t0
                 print(f'  torque-profile round trips, batches of {batch:3d}: '
                       f'{total / dt:8.0f} /s')
+            probe.node.destroy_subscription(probe.answering)
         print(f'\nrecording (global, N = 100; median of {2 * REPEAT} runs each, after a '
               f'warm-up)')
-        # the same processes record and do not, run by run in turn (the optimiser reads
-        # `record` at the start of each run): no difference between process placements
-        with graph(probe, record=True, record_joint_states=False, bag_dir=bags):
-            runs: dict = {False: [], True: []}
+        # the same processes record or not, run by run in turn (the optimiser reads
+        # `record` and `record_joint_states` at the start of each run): no difference
+        # between process placements, which alone move medians by 20 %
+        ways = {'not recorded (the baseline)': (False, False),
+                'recorded, without the joint-state stream': (True, False),
+                'recorded, with the joint-state stream': (True, True)}
+        runs: dict = {way: [] for way in ways}
+        with graph(probe, record=True, bag_dir=bags):
             for i in range(2 * REPEAT):
-                for record in (False, True):
+                for way, (record, stream) in ways.items():
                     probe.set_parameter('optimizer_node', 'record', record)
-                    runs[record].append(probe.run(f'rec-{record}-{i}', 'global'))
-        base = statistics.median(t for t, _ in runs[False])
-        print(f'  {"not recorded (the baseline)":42s}: {base * 1e3:7.1f} ms')
-        with graph(probe, record=True, record_joint_states=True, bag_dir=bags):
-            runs['stream'] = [probe.run(f'rec-stream-{i}', 'global') for i in range(REPEAT)]
-        for key, label in ((True, 'recorded, without the joint-state stream'),
-                           ('stream', 'recorded, with the joint-state stream')):
-            t, r = statistics.median(t for t, _ in runs[key]), runs[key][-1][1]
-            print(f'  {label:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
+                    probe.set_parameter('optimizer_node', 'record_joint_states', stream)
+                    runs[way].append(probe.run(f'rec-{record}-{stream}-{i}', 'global'))
+        base = statistics.median(t for t, _ in runs['not recorded (the baseline)'])
+        for way, got in runs.items():
+            t, r = statistics.median(t for t, _ in got), got[-1][1]
+            if not r.recording:
+                print(f'  {way:42s}: {t * 1e3:7.1f} ms')
+                continue
+            print(f'  {way:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
                   f'(goal <= +10 %); {os.path.getsize(r.recording) / r.evaluations:7.0f} '
                   f'bytes per evaluation')
     finally:

@@ -135,17 +135,18 @@ def candidate_to_msg(run_id: str, candidate_id: int, links, material: Material,
                            elbow=material.elbow, want_gradient=want_gradient)
 
 
-def _header(w: CdrWriter) -> None:
-    """A std_msgs/Header of zero stamp and empty frame id."""
-    w.i32(0)
-    w.u32(0)
-    w.string('')
+def _header(w: CdrWriter, stamp_ns: int = 0, frame_id: str = '') -> None:
+    """A std_msgs/Header."""
+    w.i32(stamp_ns // 10 ** 9)
+    w.u32(stamp_ns % 10 ** 9)
+    w.string(frame_id)
 
 
-def _skip_header(r: CdrReader) -> None:
-    r.i32('header.stamp.sec')
-    r.u32('header.stamp.nanosec')
+def _read_header(r: CdrReader) -> int:
+    """The header's stamp [ns] (its frame id is read past)."""
+    stamp = r.i32('header.stamp.sec') * 10 ** 9 + r.u32('header.stamp.nanosec')
     r.string('header.frame_id')
+    return stamp
 
 
 def candidate_to_cdr(run_id: str, candidate_id: int, links, material: Material,
@@ -170,7 +171,7 @@ def candidate_to_cdr(run_id: str, candidate_id: int, links, material: Material,
 def candidate_from_cdr(data: bytes) -> CandidateData:
     """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit."""
     r = CdrReader(data, 'DesignCandidate')
-    _skip_header(r)
+    _read_header(r)
     c = CandidateData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
                       r.string('evaluator'), r.f64_array(3, 'link_lengths'),
                       r.f64('mass_per_length'), r.f64('radius'), r.f64('gravity'),
@@ -199,8 +200,9 @@ def _doubles(a) -> array.array:
 
 
 class ProfileData(NamedTuple):
-    """A TorqueProfile's fields (header left out) with arrays as numpy arrays: what the
-    dynamics node serialises and what the optimiser reads back from CDR bytes."""
+    """A TorqueProfile's fields with arrays as numpy arrays, its header's stamp as
+    ``stamp_ns`` [ns] (frame id empty): what the dynamics node serialises and what the
+    optimiser reads back from CDR bytes."""
     run_id: str
     candidate_id: int
     path_id: str
@@ -216,6 +218,7 @@ class ProfileData(NamedTuple):
     objective: float
     feasible: bool
     reason: str
+    stamp_ns: int = 0
 
 
 _PROFILE_ARRAYS = ('times', 'positions', 'velocities', 'accelerations', 'torques',
@@ -224,9 +227,10 @@ _NONE = np.zeros(0)
 
 
 def profile_data(ev: Evaluation, i: int, candidate, path_id: str, evaluator: str,
-                 objective_value: float) -> ProfileData:
+                 objective_value: float, stamp_ns: int = 0) -> ProfileData:
     """The answer to ``candidate`` (a DesignCandidate or CandidateData): design ``i`` of
-    ``ev``; motion and torques only if it is feasible, jacobians only if computed."""
+    ``ev``; motion and torques only if it is feasible, jacobians only if computed;
+    stamped ``stamp_ns`` [ns] (the time its joint-state stream starts from)."""
     ok = bool(ev.feasible[i])
     grad = ok and ev.dtau is not None
     return ProfileData(
@@ -235,24 +239,32 @@ def profile_data(ev: Evaluation, i: int, candidate, path_id: str, evaluator: str
         ev.q[i] if ok else _NONE, ev.qd[i] if ok else _NONE, ev.qdd[i] if ok else _NONE,
         ev.tau[i] if ok else _NONE, ev.dtau[i] if grad else _NONE,
         ev.dqd[i] if grad else _NONE, float(objective_value) if ok else 0.0, ok,
-        ev.reasons[i])
+        ev.reasons[i], int(stamp_ns))
 
 
 def profile_to_msg(ev: Evaluation, i: int, candidate, path_id: str,
-                   evaluator: str, objective_value: float) -> TorqueProfile:
-    p = profile_data(ev, i, candidate, path_id, evaluator, objective_value)
+                   evaluator: str, objective_value: float, stamp_ns: int = 0) -> TorqueProfile:
+    p = profile_data(ev, i, candidate, path_id, evaluator, objective_value, stamp_ns)
     msg = TorqueProfile(run_id=p.run_id, candidate_id=p.candidate_id, path_id=p.path_id,
                         evaluator=p.evaluator, link_lengths=p.link_lengths,
                         objective=p.objective, feasible=p.feasible, reason=p.reason)
     for name in _PROFILE_ARRAYS:
         setattr(msg, name, _doubles(getattr(p, name)))
+    msg.header.stamp = Time(sec=p.stamp_ns // 10 ** 9, nanosec=p.stamp_ns % 10 ** 9)
     return msg
 
 
+def profile_stamp_ns(p) -> int:
+    """[ns] header stamp of a TorqueProfile or ProfileData."""
+    if isinstance(p, ProfileData):
+        return p.stamp_ns
+    return p.header.stamp.sec * 10 ** 9 + p.header.stamp.nanosec
+
+
 def profile_to_cdr(p: ProfileData) -> bytes:
-    """The CDR bytes of the TorqueProfile holding ``p`` (zero header stamp)."""
+    """The CDR bytes of the TorqueProfile holding ``p``."""
     w = CdrWriter()
-    _header(w)
+    _header(w, p.stamp_ns)
     w.string(p.run_id)
     w.u32(p.candidate_id)
     w.string(p.path_id)
@@ -270,12 +282,11 @@ def profile_from_cdr(data: bytes) -> ProfileData:
     """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit;
     array contents are checked by :func:`evaluation_from_profiles`."""
     r = CdrReader(data, 'TorqueProfile')
-    _skip_header(r)
-    p = ProfileData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
-                    r.string('evaluator'), r.f64_array(3, 'link_lengths'),
-                    *(r.f64_sequence(name) for name in _PROFILE_ARRAYS),
-                    r.f64('objective'), r.boolean('feasible'), r.string('reason'))
-    return p
+    stamp = _read_header(r)
+    return ProfileData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
+                       r.string('evaluator'), r.f64_array(3, 'link_lengths'),
+                       *(r.f64_sequence(name) for name in _PROFILE_ARRAYS),
+                       r.f64('objective'), r.boolean('feasible'), r.string('reason'), stamp)
 
 
 def from_wire(data: bytes, msg_type):
@@ -350,39 +361,26 @@ def header_frame_id(cdr: bytes) -> str:
     return cdr[16:16 + max(0, n - 1)].decode('utf-8', 'replace')
 
 
-def _cdr_string(buf: bytearray, text: str) -> None:
-    data = text.encode('utf-8') + b'\0'
-    _cdr_align(buf, 4)
-    buf += len(data).to_bytes(4, 'little') + data
-
-
-def _cdr_align(buf: bytearray, n: int) -> None:
-    """Pad to a multiple of ``n`` counted from the end of the 4-byte encapsulation."""
-    buf += b'\0' * (-(len(buf) - 4) % n)
-
-
-def joint_state_cdr(profile: TorqueProfile, stamp: float) -> list[bytes]:
-    """The joint-state stream of a profile: one sensor_msgs/JointState per sample
-    (position, velocity, effort = torque), stamped ``stamp`` + the sample time, with
-    ``header.frame_id`` = ``<run id>/<candidate id>``; serialised (CDR, little endian) to
-    be published as they are. Every message of a profile has the same layout, so one
-    template is filled for all samples at once."""
-    n = len(profile.times)
-    buf = bytearray(b'\0\x01\0\0') + bytes(8)         # encapsulation; stamp sec, nanosec
-    _cdr_string(buf, f'{profile.run_id}/{profile.candidate_id}')
-    _cdr_align(buf, 4)
-    buf += len(JOINT_NAMES).to_bytes(4, 'little')
+def joint_state_rows(profile, stamp: Optional[float] = None) -> np.ndarray:
+    """The joint-state stream of a profile (TorqueProfile or ProfileData) as an N x L
+    array of bytes, row k the CDR serialisation of sample k's sensor_msgs/JointState
+    (position, velocity, effort = torque), stamped ``stamp`` [s] (default: the
+    profile's header stamp) + the sample time, with ``header.frame_id`` =
+    ``<run id>/<candidate id>``. Every sample has the same layout, so one template is
+    filled for all samples at once."""
+    n = int(np.size(profile.times))
+    w = CdrWriter()
+    _header(w, 0, f'{profile.run_id}/{profile.candidate_id}')   # stamps: filled below
+    w.u32(len(JOINT_NAMES))
     for name in JOINT_NAMES:
-        _cdr_string(buf, name)
+        w.string(name)
     offsets = []
     for _field in ('position', 'velocity', 'effort'):
-        _cdr_align(buf, 4)
-        buf += (3).to_bytes(4, 'little')
-        _cdr_align(buf, 8)
-        offsets.append(len(buf))
-        buf += bytes(24)
-    rows = np.tile(np.frombuffer(bytes(buf), dtype=np.uint8), (n, 1))
-    t = stamp + np.asarray(profile.times, dtype=float)
+        w.f64_sequence(np.zeros(3))
+        offsets.append(len(w.buf) - 24)
+    rows = np.tile(np.frombuffer(w.bytes(), dtype=np.uint8), (n, 1))
+    t0 = profile_stamp_ns(profile) * 1e-9 if stamp is None else stamp
+    t = t0 + np.asarray(profile.times, dtype=float)
     sec = np.floor(t)
     nsec = np.minimum(np.round((t - sec) * 1e9), 999_999_999)
     rows[:, 4:8] = sec.astype('<i4')[:, None].view(np.uint8)
@@ -390,7 +388,12 @@ def joint_state_cdr(profile: TorqueProfile, stamp: float) -> list[bytes]:
     for off, name in zip(offsets, ('positions', 'velocities', 'torques')):
         values = np.asarray(getattr(profile, name), dtype='<f8').reshape(n, 3)
         rows[:, off:off + 24] = values.view(np.uint8)
-    return [r.tobytes() for r in rows]
+    return rows
+
+
+def joint_state_cdr(profile, stamp: Optional[float] = None) -> list[bytes]:
+    """:func:`joint_state_rows` as one message's bytes per sample, to publish."""
+    return [r.tobytes() for r in joint_state_rows(profile, stamp)]
 
 
 # -- status and result ------------------------------------------------------------------

@@ -46,47 +46,37 @@ class Handshake:
     """Before a run: have both ends of the loop's topics matched? Discovery alone does not
     mean that, and what is sent before is lost. Each dynamics node gets a ping (a
     candidate of run ``<run id>#ping`` addressed to it); it is ready once its answer came
-    back and, if it publishes joint states and they are recorded, its stream for the
-    ping came too (frame id ``<ping run id>/<index>``)."""
+    back."""
+
+    PING = [1.0, 1.0, 1.0]     # [m] links of the ping (feasible or not, it is answered)
 
     def __init__(self) -> None:
         self.run_id = ''
-        self.answers: dict = {}          # node that answered the ping -> feasible
-        self.streams: set = set()        # frame ids of ping streams heard
-        self.event = threading.Event()   # set by each answer or stream
+        self.answers: set = set()        # nodes that answered the ping
+        self.event = threading.Event()   # set by each answer
 
-    def on_profile(self, msg: TorqueProfile) -> bool:
+    def on_profile(self, msg) -> bool:
         """True if ``msg`` answers the ping (and so is no run's)."""
         if not self.run_id or msg.run_id != self.run_id:
             return False
-        self.answers[msg.evaluator] = msg.feasible     # an infeasible answer: no stream
-        self.event.set()
-        return True
-
-    def on_joint_state(self, frame_id: str) -> bool:
-        if not self.run_id or not frame_id.startswith(f'{self.run_id}/'):
-            return False
-        self.streams.add(frame_id)
+        self.answers.add(msg.evaluator)
         self.event.set()
         return True
 
     def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
-             streaming: Callable[[], set], can_ping: Callable[[], bool],
-             publish: Callable, links: list) -> None:
-        """Ping until every node of ``nodes()`` is ready, or ``timeout`` [s]."""
+             can_ping: Callable[[], bool], publish: Callable) -> None:
+        """Ping until every node of ``nodes()`` answered, or ``timeout`` [s]."""
         deadline = time.monotonic() + timeout
-        self.run_id, self.answers, self.streams = f'{run_id}#ping', {}, set()
+        self.run_id, self.answers = f'{run_id}#ping', set()
         while time.monotonic() < deadline:
-            seen, streams = nodes(), streaming()
-            if seen and set(seen) <= set(self.answers) and all(
-                    f'{self.run_id}/{i}' in self.streams
-                    for i, n in enumerate(seen) if n in streams and self.answers[n]):
+            seen = nodes()
+            if seen and set(seen) <= self.answers:
                 return
             if seen and can_ping():
                 self.event.clear()
                 for i, name in enumerate(seen):
                     publish(DesignCandidate(run_id=self.run_id, candidate_id=i,
-                                            evaluator=name, link_lengths=links,
+                                            evaluator=name, link_lengths=self.PING,
                                             mass_per_length=1.0, radius=0.1, elbow='up'))
                 self.event.wait(0.1)
             else:

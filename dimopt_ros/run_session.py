@@ -3,11 +3,12 @@ its status and result, and its recording. ROS-aware but not a node: the node han
 publish functions and forwards every message its raw subscriptions take from DDS.
 
 The recording holds the loop's messages as DDS carried them, filtered to this run: what
-the node receives (path, torque profiles, joint states with ``frame_id`` =
-``<run id>/<candidate id>``, and its own result, heard back) as the raw bytes its
-subscriptions took; what it sends at a high rate (candidates, status: types without
-unbounded sequences, for which rclpy's serialisation is exactly the wire's) serialised as
-it publishes them.
+the node receives (path, torque profiles, and its own result, heard back) as the raw
+bytes its subscriptions took; what it sends (candidates, status) as the bytes it
+publishes; and the joint-state stream of every feasible profile (``frame_id`` =
+``<run id>/<candidate id>``), built from the profile as the dynamics node builds the
+stream it publishes (the same bytes: the stamps come from the profile's header), so the
+file holds the stream without the optimiser taking 100 DDS messages per evaluation.
 """
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from . import __version__
 from .conversions import path_from_msg, result_to_msg, status_to_msg
 from .core.errors import DimoptError
 from .core.evaluate import Material
-from .core.search import Problem, SearchSettings, optimize, segment_distances
+from .core.search import Problem, SearchSettings, optimize
 from .graph_evaluator import GraphEvaluator
 from .interfaces import LOOP_TOPICS
 from .recording.errors import RecordingError
@@ -47,23 +48,9 @@ PARAMETERS = (
     ('autostart', False, 'start one run as soon as the path is in', None, None),
     ('run_id', '', 'id of the autostarted run; empty = generated', None, None),
     ('record', True, 'record every run to MCAP', None, None),
-    ('record_joint_states', True, 'record the joint-state stream too (it costs about as '
-     'much as the rest of the loop; the torque profiles hold the same samples)', None, None),
+    ('record_joint_states', True, 'record the joint-state stream of every feasible torque '
+     'profile too (built from the profile, as the dynamics node streams it)', None, None),
     ('bag_dir', 'bags', 'folder of the recordings', None, None))
-
-
-def ping_design(path, settings: dict) -> list:
-    """Links [m] of a design that can follow the path (``(CartesianPath, bytes)`` or
-    None), so that a dynamics node answers the optimiser's ping with a joint-state stream
-    too: a2 = a3 = 0.6 d_far (stretched 20 % beyond the farthest point, not folded)."""
-    a1 = float(settings.get('a1', 1.0))
-    if path is None:
-        return [1.0, 1.0, 1.0]
-    try:
-        d_far = segment_distances(path_from_msg(path[0]), a1)[0]
-    except DimoptError:
-        return [1.0, 1.0, 1.0]
-    return [a1, 0.6 * d_far, 0.6 * d_far]
 
 
 class RunSession:
@@ -71,8 +58,9 @@ class RunSession:
 
     def __init__(self, run_id: str, settings: dict, topics: dict, publish: dict,
                  evaluators: Callable[[], list], timeout: float, retries: int,
-                 bag_dir: Optional[str], log) -> None:
+                 bag_dir: Optional[str], log, record_stream: bool = True) -> None:
         self.run_id, self.settings, self.topics = run_id, settings, topics
+        self.record_stream = record_stream
         self.publish, self.log = publish, log
         self.evaluators, self.timeout, self.retries = evaluators, timeout, retries
         self.started = time.time()
@@ -88,8 +76,6 @@ class RunSession:
                 'outcome': 'running'})
 
     def _ours(self, key: str, msg) -> bool:
-        if key == 'joint_states':          # msg is just its header's frame_id
-            return msg.startswith(f'{self.run_id}/')
         return getattr(msg, 'run_id', None) == self.run_id   # the path: see run()
 
     def on_message(self, key: str, spec, data: bytes, msg) -> None:
@@ -98,6 +84,9 @@ class RunSession:
             self.evaluator.on_profile(msg)
         if self.recorder is not None and self._ours(key, msg):
             self.recorder.record_raw(self.topics[key], spec[0], data, spec[2])
+            if key == 'profiles' and self.record_stream and msg.feasible:
+                js = LOOP_TOPICS['joint_states']      # the stream the profile stands for
+                self.recorder.record_stream(self.topics['joint_states'], js[0], msg, js[2])
             if key == 'result':
                 self._result_heard.set()
 
@@ -132,17 +121,9 @@ class RunSession:
             problem.evaluations if problem else 0, best.links if best else None,
             best.objective if best else 0.0, message))
 
-    def _drain(self, quiet: float = 0.25, limit: float = 5.0) -> None:
-        """Until our result came back through DDS and no message arrived for ``quiet``
-        seconds (the joint-state stream of the last answers), at most ``limit``."""
-        deadline = time.monotonic() + limit
-        last = -1
-        while time.monotonic() < deadline:
-            now = sum(self.recorder.counts.values())
-            if now == last and self._result_heard.is_set():
-                return
-            last = now
-            time.sleep(quiet)
+    def _drain(self, limit: float = 5.0) -> None:
+        """Until our result came back through DDS (to be recorded), at most ``limit``."""
+        self._result_heard.wait(limit)
 
     def run(self, path_msg, path_spec, path_raw: bytes) -> None:
         """The run on ``path_msg`` (recorded once, as the bytes ``path_raw``)."""

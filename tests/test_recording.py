@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from dimopt_msgs.msg import DesignCandidate, OptimizationStatus, TorqueProfile
+from sensor_msgs.msg import JointState
 from mcap.reader import make_reader
 from rosbags.rosbag2.storage_mcap import McapReader
 from rclpy.serialization import deserialize_message
@@ -22,8 +23,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from conftest import ROOT, WAIT, Loop, executable, run_cli, start_path
 from dimopt_ros.conversions import candidate_to_msg, header_frame_id
 from dimopt_ros.core.evaluate import Material
-from dimopt_ros.interfaces import (STREAM_QOS, TOPIC_CANDIDATES, TOPIC_PROFILES,
-                                   TOPIC_STATUS, WORK_QOS)
+from dimopt_ros.interfaces import (RECORD_QOS, STREAM_QOS, TOPIC_CANDIDATES,
+                                   TOPIC_JOINT_STATES, TOPIC_PROFILES, TOPIC_STATUS,
+                                   WORK_QOS)
 from dimopt_ros.recording.reader import read_bag
 from dimopt_ros.recording.writer import RunRecorder
 
@@ -68,11 +70,13 @@ def recorded(procs, ros, tmp_path):
     procs.start('dynamics_node', 'dyn')
     procs.start('optimizer_node', 'optimizer_node', method='slsqp', gravity=9.81)
     loop = Loop(ros)
-    live = {'candidates': [], 'profiles': [], 'status': []}
+    live = {'candidates': [], 'profiles': [], 'status': [], 'joint_states': []}
     subs = [loop.node.create_subscription(DesignCandidate, TOPIC_CANDIDATES,
                                           live['candidates'].append, WORK_QOS),
             loop.node.create_subscription(TorqueProfile, TOPIC_PROFILES,
-                                          live['profiles'].append, WORK_QOS)]
+                                          live['profiles'].append, WORK_QOS),
+            loop.node.create_subscription(JointState, TOPIC_JOINT_STATES,   # PlotJuggler
+                                          live['joint_states'].append, RECORD_QOS)]
     ros.spin_until(lambda: all(s.get_publisher_count() > 0 for s in subs),
                    what='the probe to hear optimizer_node and dyn')
     # both ends matched: dyn answers the probe's own warm-up candidate
@@ -96,8 +100,13 @@ def recorded(procs, ros, tmp_path):
                    >= out['evaluations'],
                    what=lambda: f'profiles: {len(live["profiles"])} of '
                                 f'{out["evaluations"]}, {len(live["candidates"])} candidates')
+    samples = sum(len(p.times) for p in live['profiles'] if p.run_id == 'rec' and p.feasible)
+    ros.spin_until(lambda: len([j for j in live['joint_states']
+                                if j.header.frame_id.startswith('rec/')]) >= samples,
+                   what=lambda: f'{samples} joint states, got {len(live["joint_states"])}')
     for k in live:
-        live[k][:] = [m for m in live[k] if m.run_id == 'rec']
+        live[k][:] = [m for m in live[k] if m.header.frame_id.startswith('rec/')] \
+            if k == 'joint_states' else [m for m in live[k] if m.run_id == 'rec']
     return out, live, loop, ros
 
 
@@ -116,6 +125,12 @@ def test_recording_reads_back_with_an_independent_reader(recorded):
     assert len(by_topic['/dimopt/status']) >= n
     feasible = [p for p in by_topic['/dimopt/torque_profiles'] if p.feasible]
     assert len(by_topic['/dimopt/joint_states']) == sum(len(p.times) for p in feasible)
+    # the recorder builds the stream from the profiles: what the dynamics node streamed
+    key = (lambda j: (j.header.frame_id, j.header.stamp.sec, j.header.stamp.nanosec))
+    rec_j = {key(j): j for j in by_topic['/dimopt/joint_states']}
+    assert len(rec_j) == len(live['joint_states']) > 0
+    for j in live['joint_states']:
+        assert same(j, rec_j[key(j)])
     rec_c = {c.candidate_id: c for c in by_topic['/dimopt/candidates']}
     assert len(live['candidates']) >= n - 1    # the probe may miss the very first one
     for c in live['candidates']:
@@ -408,3 +423,67 @@ def test_a_global_run_records_every_sample_of_the_stream(tmp_path):
                     feasible.add(f'{p.run_id}/{p.candidate_id}')
     assert len(feasible) >= 200
     assert set(frames) == feasible and set(frames.values()) == {21}
+
+
+def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_path):
+    """The recorder writes a profile's joint-state stream as one block of records into
+    the open chunk. The file must be what add_message, one message at a time, writes:
+    the same messages, sequences and log times; statistics that count them; and every
+    message index entry pointing at its record (checked in the decompressed chunks)."""
+    import lz4.frame
+    from mcap.records import Chunk, MessageIndex, Statistics
+    from mcap.stream_reader import StreamReader
+
+    from dimopt_ros import conversions as cv
+    from dimopt_ros.core.evaluate import evaluate
+    from dimopt_ros.core.trajectory import PathSpec, make_path
+    from dimopt_ros.interfaces import LOOP_TOPICS
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=60))
+    links = np.array([[1.0, 1.0, 0.9], [1.0, 1.1, 1.0], [1.0, 1.2, 0.8]] * 20)
+    ev = evaluate(path, links)
+    assert ev.feasible.all()
+    total = len(links) * len(path.times)
+    profiles = [cv.profile_data(ev, i, cv.CandidateData('blk', i, '', '', links[i], 1.0, 0.1,
+                                                        0.0, 'up', False),
+                                'p', '/dyn', 1.0, 1_700_000_000_123_456_789 + i)
+                for i in range(len(links))]
+    cls, topic, qos = LOOP_TOPICS['joint_states']
+    files = {}
+    for way in ('block', 'one by one'):
+        files[way] = tmp_path / f'{way}.mcap'
+        rec = RunRecorder(str(files[way]), {'run_id': way}, chunk_size=64 * 1024)
+        for k, p in enumerate(profiles):
+            now = 10 ** 15 + k * 10 ** 6
+            if way == 'block':
+                rec.record_stream(topic, cls, p, qos, now)
+            else:
+                for j, data in enumerate(cv.joint_state_cdr(p)):
+                    rec.record_raw(topic, cls, data, qos, now + j)
+        rec.close({'outcome': 'finished'})
+    read = {}
+    for way, f in files.items():
+        with open(f, 'rb') as fh:
+            reader = make_reader(fh)
+            read[way] = [(m.sequence, m.log_time, m.publish_time, m.data)
+                         for _, _, m in reader.iter_messages()]
+            stats = reader.get_summary().statistics
+        assert stats.message_count == len(read[way]) == total
+        assert stats.channel_message_counts == {1: total}
+        assert (stats.message_start_time, stats.message_end_time) == (
+            read[way][0][1], read[way][-1][1])
+        checked = 0
+        with open(f, 'rb') as fh:
+            chunk = None
+            for record in StreamReader(fh, skip_magic=False, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    chunk = lz4.frame.decompress(record.data)
+                elif isinstance(record, MessageIndex):
+                    for log_time, offset in record.records:
+                        assert chunk[offset] == 0x05
+                        assert int.from_bytes(chunk[offset + 15:offset + 23],
+                                              'little') == log_time
+                        checked += 1
+                assert not isinstance(record, Statistics) or record.message_count == checked
+        assert checked == total
+    assert read['block'] == read['one by one']
+    assert [s for s, *_ in read['block']] == list(range(total))

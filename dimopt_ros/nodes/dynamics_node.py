@@ -128,15 +128,15 @@ class DynamicsNode(Node):
             return
         values, _ = objective('effort', ev.times, ev.tau, ev.qd)
         stream = self._states is not None and self._states.get_subscription_count() > 0
-        stamp = self.get_clock().now().nanoseconds * 1e-9
-        profiles = [profile_data(ev, i, m, path_id, self.name, float(values[i]))
+        stamp = self.get_clock().now().nanoseconds      # the streams start from it
+        profiles = [profile_data(ev, i, m, path_id, self.name, float(values[i]), stamp)
                     for i, (m, _) in enumerate(items)]
         for profile in profiles:          # the answers first, then the (long) stream
             self._profiles.publish(profile_to_cdr(profile))
             self.served += 1
         for profile in profiles if stream else ():
             try:
-                for data in joint_state_cdr(profile, stamp) if profile.feasible else ():
+                for data in joint_state_cdr(profile) if profile.feasible else ():
                     self._states.publish(data)
             except Exception as e:        # noqa: BLE001 - the stream must not stop the loop
                 self._reject('stream', f'joint states of {profile.run_id}/'

@@ -20,13 +20,13 @@ from typing import Optional
 from dimopt_msgs.msg import RunRequest
 from rclpy.node import Node
 
-from ..conversions import from_wire, header_frame_id, run_request_overrides
+from ..conversions import from_wire, run_request_overrides
 from ..core.errors import DimoptError
-from ..graph_evaluator import Handshake, dynamics_nodes, publishers
+from ..graph_evaluator import Handshake, dynamics_nodes
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
-from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession, ping_design
+from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
 from .runner import Lane, run_node, take_queued
 
 
@@ -45,10 +45,8 @@ class OptimizerNode(Node):
         self._pubs = {k: self.create_publisher(*TOPICS[k])
                       for k in ('candidates', 'status', 'result')}
         self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
-        record = {'path', 'profiles'}
-        if self.get_parameter('record').value:   # what the optimiser does not send itself
-            record |= {'result'} | ({'joint_states'} if self.get_parameter(
-                'record_joint_states').value else set())
+        record = {'path', 'profiles'} | (   # what the optimiser does not send itself
+            {'result'} if self.get_parameter('record').value else set())
         self._subs = {k: self.create_subscription(
             cls, topic, lambda data, k=k: self._on_raw(k, data),
             qos if k == 'path' else RECORD_QOS, raw=True)
@@ -67,13 +65,10 @@ class OptimizerNode(Node):
 
     def _take(self, key: str, data: bytes) -> None:
         self.received[key] += 1
-        try:       # the stream has a high rate: only its header is read
-            msg = header_frame_id(data) if key == 'joint_states' else from_wire(
-                data, TOPICS[key][0])
+        try:
+            msg = from_wire(data, TOPICS[key][0])
         except DimoptError:
             self.ignored['malformed'] += 1
-            return
-        if key == 'joint_states' and self._handshake.on_joint_state(msg):
             return
         if key == 'path':
             self.path = (msg, data)
@@ -113,7 +108,8 @@ class OptimizerNode(Node):
             session = RunSession(
                 run_id, settings, self.topics, {k: v.publish for k, v in self._pubs.items()},
                 self._evaluators, p('timeout').value, p('retries').value,
-                p('bag_dir').value if p('record').value else None, self.get_logger())
+                p('bag_dir').value if p('record').value else None, self.get_logger(),
+                p('record_joint_states').value)
         except DimoptError as e:
             self.get_logger().error(f'run {run_id} not started: {e}')
             return
@@ -128,10 +124,8 @@ class OptimizerNode(Node):
         t0 = time.monotonic()
         self._handshake.wait(
             run_id, p('timeout').value, self._evaluators,
-            lambda: publishers(self, self.topics['joint_states'])
-            if 'joint_states' in self._subs else set(),
             lambda: all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')),
-            self._pubs['candidates'].publish, ping_design(wanted(), settings))
+            self._pubs['candidates'].publish)
         self.get_logger().debug(f'run {run_id}: graph ready after {time.monotonic() - t0:.3f} s')
         path = wanted() or (None, b'')
         session.run(path[0], TOPICS['path'], path[1])

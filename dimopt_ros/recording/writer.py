@@ -24,7 +24,10 @@ import threading
 import time
 from typing import Optional
 
+import numpy as np
 import yaml
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
@@ -98,6 +101,16 @@ class RunRecorder:
         self._queue.put((topic, msg_class, data, qos,
                          time.time_ns() if stamp_ns is None else stamp_ns))
 
+    def record_stream(self, topic: str, msg_class, profile, qos: QoSProfile,
+                      stamp_ns: Optional[int] = None) -> None:
+        """Queue the joint-state stream of ``profile`` (one ``msg_class`` message per
+        sample, :func:`~dimopt_ros.conversions.joint_state_rows`) on ``topic``; the
+        writer thread builds and writes all of them at once."""
+        if self.closed:
+            return
+        self._queue.put((topic, msg_class, _Stream(profile), qos,
+                         time.time_ns() if stamp_ns is None else stamp_ns))
+
     def _write_loop(self) -> None:
         """The writer thread: writes what is queued, in order, until the sentinel."""
         while True:
@@ -107,26 +120,76 @@ class RunRecorder:
                     items.append(self._queue.get_nowait())
                 except queue.Empty:
                     break
-            with self._lock:
-                for item in items:
-                    if item is None:
-                        return
+            for item in items:
+                if item is None:
+                    return
+                with self._lock:
                     if self._error is None:
                         try:
                             self._write(*item)
                         except Exception as e:      # noqa: BLE001 - reported by close()
                             self._error = e
+                time.sleep(0)   # hand the GIL over: the loop's threads wait for it
+            with self._lock:
                 self._file.flush()     # a completed chunk goes to the kernel at once
 
     def _write(self, topic: str, msg_class, data, qos: QoSProfile, now: int) -> None:
         cid = self._channel(topic, msg_class, qos)
+        if isinstance(data, _Stream):
+            self._write_rows(cid, data.rows(), now)
+            return
         if not isinstance(data, (bytes, bytearray, memoryview)):
             data = serialize_message(data)
-        now = max(now, self._last.get(cid, -1) + 1)       # monotonic per channel
-        self._last[cid] = now
+        self._write_message(cid, max(now, self._last.get(cid, -1) + 1), data)
+
+    def _write_message(self, cid: int, now: int, data: bytes) -> None:
+        self._last[cid] = now               # log times monotonic per channel
         self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
                                  data=data, sequence=self._counts[cid])
         self._counts[cid] += 1
+
+    def _write_rows(self, cid: int, rows: np.ndarray, now: int) -> None:
+        """Messages ``rows`` (K x L bytes, one message each) at log times ``now``,
+        ``now`` + 1 ns, ...: written as the records ``Writer.add_message`` would write,
+        all at once into the open chunk (a Python call per message costs more than the
+        rest of the loop: 100 samples per evaluation)."""
+        k, length = rows.shape
+        start = max(now, self._last.get(cid, -1) + 1)
+        times = start + np.arange(k, dtype=np.uint64)
+        chunk = getattr(self._writer, '_Writer__chunk_builder', None)
+        stats = getattr(self._writer, '_Writer__statistics', None)
+        if chunk is None or stats is None or k == 0:     # another mcap: one by one
+            for i in range(k):
+                self._write_message(cid, int(times[i]), rows[i].tobytes())
+            return
+        records = np.zeros((k, 31 + length), dtype=np.uint8)
+        records[:, 0] = 0x05                                          # Message opcode
+        records[:, 1:9] = np.array([22 + length], '<u8').view(np.uint8)
+        records[:, 9:11] = np.array([cid], '<u2').view(np.uint8)
+        seq = (self._counts[cid] + np.arange(k)).astype('<u4')
+        records[:, 11:15] = seq[:, None].view(np.uint8)
+        records[:, 15:23] = times.astype('<u8')[:, None].view(np.uint8)   # log time
+        records[:, 23:31] = records[:, 15:23]                         # publish time
+        records[:, 31:] = rows
+        base = chunk.record_writer.count
+        if chunk.num_messages == 0:
+            chunk.message_start_time = start
+        chunk.message_start_time = min(chunk.message_start_time, start)
+        chunk.message_end_time = max(chunk.message_end_time, int(times[-1]))
+        index = chunk.message_indices.setdefault(cid, _BlockIndex(channel_id=cid,
+                                                                  records=[]))
+        index.records.extend(zip(times.tolist(),
+                                 range(base, base + k * (31 + length), 31 + length)))
+        chunk.num_messages += k
+        chunk.record_writer.write(records.tobytes())
+        stats.message_start_time = start if stats.message_count == 0 else min(
+            start, stats.message_start_time)
+        stats.message_end_time = max(int(times[-1]), stats.message_end_time)
+        stats.channel_message_counts[cid] += k
+        stats.message_count += k
+        self._last[cid] = int(times[-1])
+        self._counts[cid] += k
+        self._writer._Writer__maybe_finalize_chunk()
 
     @property
     def counts(self) -> dict:
@@ -188,6 +251,29 @@ class RunRecorder:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close({'outcome': 'failed' if exc_type else 'finished'})
+
+
+class _BlockIndex(MessageIndex):
+    """A message index written as one block of bytes (mcap writes an entry with two
+    Python calls: 40 ms a run for the joint-state stream)."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(np.array(self.records, dtype='<u8').reshape(-1).tobytes())
+        stream.finish_record()
+
+
+class _Stream:
+    """A profile whose joint-state stream is to be written (built by the writer)."""
+
+    def __init__(self, profile) -> None:
+        self.profile = profile
+
+    def rows(self) -> np.ndarray:
+        from ..conversions import joint_state_rows
+        return joint_state_rows(self.profile)
 
 
 def _strings(d: dict) -> dict:
