@@ -361,13 +361,16 @@ def header_frame_id(cdr: bytes) -> str:
     return cdr[16:16 + max(0, n - 1)].decode('utf-8', 'replace')
 
 
+_ROW_TYPES: dict = {}      # (row length, field offsets) -> structured dtype of a row
+
+
 def joint_state_rows(profile, stamp: Optional[float] = None) -> np.ndarray:
     """The joint-state stream of a profile (TorqueProfile or ProfileData) as an N x L
     array of bytes, row k the CDR serialisation of sample k's sensor_msgs/JointState
     (position, velocity, effort = torque), stamped ``stamp`` [s] (default: the
     profile's header stamp) + the sample time, with ``header.frame_id`` =
-    ``<run id>/<candidate id>``. Every sample has the same layout, so one template is
-    filled for all samples at once."""
+    ``<run id>/<candidate id>``. Every sample has the same layout: one template, its
+    stamps and values filled for all samples at once (through a structured view)."""
     n = int(np.size(profile.times))
     w = CdrWriter()
     _header(w, 0, f'{profile.run_id}/{profile.candidate_id}')   # stamps: filled below
@@ -378,16 +381,23 @@ def joint_state_rows(profile, stamp: Optional[float] = None) -> np.ndarray:
     for _field in ('position', 'velocity', 'effort'):
         w.f64_sequence(np.zeros(3))
         offsets.append(len(w.buf) - 24)
-    rows = np.tile(np.frombuffer(w.bytes(), dtype=np.uint8), (n, 1))
-    t0 = profile_stamp_ns(profile) * 1e-9 if stamp is None else stamp
-    t = t0 + np.asarray(profile.times, dtype=float)
+    key = (len(w.buf), tuple(offsets))
+    if key not in _ROW_TYPES:
+        _ROW_TYPES[key] = np.dtype({
+            'names': ['sec', 'nsec', 'position', 'velocity', 'effort'],
+            'formats': ['<i4', '<u4', ('<f8', 3), ('<f8', 3), ('<f8', 3)],
+            'offsets': [4, 8, *offsets], 'itemsize': len(w.buf)})
+    rows = np.empty((n, len(w.buf)), dtype=np.uint8)
+    rows[:] = np.frombuffer(w.buf, dtype=np.uint8)
+    fields = rows.view(_ROW_TYPES[key])[:, 0]
+    t = (profile_stamp_ns(profile) * 1e-9 if stamp is None else stamp) + np.asarray(
+        profile.times, dtype=float)
     sec = np.floor(t)
-    nsec = np.minimum(np.round((t - sec) * 1e9), 999_999_999)
-    rows[:, 4:8] = sec.astype('<i4')[:, None].view(np.uint8)
-    rows[:, 8:12] = nsec.astype('<u4')[:, None].view(np.uint8)
-    for off, name in zip(offsets, ('positions', 'velocities', 'torques')):
-        values = np.asarray(getattr(profile, name), dtype='<f8').reshape(n, 3)
-        rows[:, off:off + 24] = values.view(np.uint8)
+    fields['sec'] = sec
+    fields['nsec'] = np.minimum(np.round((t - sec) * 1e9), 999_999_999)
+    for field, name in (('position', 'positions'), ('velocity', 'velocities'),
+                        ('effort', 'torques')):
+        fields[field] = np.reshape(getattr(profile, name), (n, 3))
     return rows
 
 

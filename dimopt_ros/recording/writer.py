@@ -17,6 +17,7 @@ to call from any thread, more than once.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import queue
@@ -41,6 +42,8 @@ CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before com
 # lz4, not zstd: zstd's smaller files (-25 %) cost the loop about 18 % of its run time
 # against lz4's 9 % (bench/bench_graph.py); every MCAP reader takes both
 COMPRESSION = CompressionType.LZ4
+WRITER_NICE = 10    # the writer thread's nice value (the loop's threads keep theirs)
+QUEUE_LIMIT = 4000  # messages (profiles: 10-25 kB each) queued for the writer, at most
 
 
 class RunRecorder:
@@ -58,7 +61,8 @@ class RunRecorder:
         self._writer.start(profile='ros2', library=f'dimopt_ros {__version__}')
         self._lock = threading.Lock()        # the writer and its tables
         self._closing = threading.Lock()
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        # bounded: a writer that falls behind slows the loop down instead of filling memory
+        self._queue: queue.Queue = queue.Queue(maxsize=QUEUE_LIMIT)
         self._error: Optional[Exception] = None
         self._schemas: dict = {}
         self._channels: dict = {}      # topic -> (channel id, type name, qos yaml, hash)
@@ -112,10 +116,16 @@ class RunRecorder:
                          time.time_ns() if stamp_ns is None else stamp_ns))
 
     def _write_loop(self) -> None:
-        """The writer thread: writes what is queued, in order, until the sentinel."""
+        """The writer thread: writes what is queued, in order, until the sentinel; at a
+        lower CPU priority than the loop (Linux: a thread's own nice value), so that on
+        a busy machine it writes while the loop waits, not while the loop computes."""
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICE)
+        except (AttributeError, OSError):       # not Linux, or not allowed: as it is
+            pass
         while True:
             items = [self._queue.get()]
-            while True:                      # everything already waiting, in one go
+            while len(items) < 256:          # what is already waiting, in one go
                 try:
                     items.append(self._queue.get_nowait())
                 except queue.Empty:
@@ -162,15 +172,14 @@ class RunRecorder:
             for i in range(k):
                 self._write_message(cid, int(times[i]), rows[i].tobytes())
             return
-        records = np.zeros((k, 31 + length), dtype=np.uint8)
-        records[:, 0] = 0x05                                          # Message opcode
-        records[:, 1:9] = np.array([22 + length], '<u8').view(np.uint8)
-        records[:, 9:11] = np.array([cid], '<u2').view(np.uint8)
-        seq = (self._counts[cid] + np.arange(k)).astype('<u4')
-        records[:, 11:15] = seq[:, None].view(np.uint8)
-        records[:, 15:23] = times.astype('<u8')[:, None].view(np.uint8)   # log time
-        records[:, 23:31] = records[:, 15:23]                         # publish time
-        records[:, 31:] = rows
+        records = np.empty(k, dtype=_message_records(length))
+        records['opcode'] = 0x05
+        records['length'] = 22 + length
+        records['channel'] = cid
+        records['sequence'] = self._counts[cid] + np.arange(k)
+        records['log_time'] = times
+        records['publish_time'] = times
+        records['data'] = rows
         base = chunk.record_writer.count
         if chunk.num_messages == 0:
             chunk.message_start_time = start
@@ -251,6 +260,15 @@ class RunRecorder:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close({'outcome': 'failed' if exc_type else 'finished'})
+
+
+@functools.lru_cache(maxsize=64)
+def _message_records(length: int) -> np.dtype:
+    """An MCAP Message record with ``length`` bytes of data, as a structured type."""
+    return np.dtype({'names': ['opcode', 'length', 'channel', 'sequence', 'log_time',
+                               'publish_time', 'data'],
+                     'formats': ['u1', '<u8', '<u2', '<u4', '<u8', '<u8', ('u1', length)],
+                     'offsets': [0, 1, 9, 11, 15, 23, 31], 'itemsize': 31 + length})
 
 
 class _BlockIndex(MessageIndex):
