@@ -63,6 +63,29 @@ def test_two_dynamics_nodes_share_the_work_and_one_may_die(procs, ros):
     assert counts['/dyn_a'] > counts['/dyn_b']
 
 
+def test_a_dynamics_node_restarted_under_its_name_is_handshaken_again(procs, ros):
+    """A node killed and restarted under the same name is new to DDS, while the graph
+    may still show the dead one's endpoints: the optimiser pings before every run, so
+    no candidate goes out before the new node has matched (else it is lost: with no
+    re-sends the run fails). Caching the handshake by endpoint gids failed this."""
+    start_path(procs)
+    first = procs.start('dynamics_node', 'dyn')
+    procs.start('optimizer_node', 'optimizer_node', method='slsqp', timeout=60.0,
+                retries=0)
+    loop = Loop(ros)
+    for k in range(3):
+        loop.start(f'restart-{k}')
+        out = loop.result(f'restart-{k}')
+        assert out['success'], out['message']
+        assert out['evaluations_per_node'] == {'/dyn': out['evaluations']}
+        if k == 0:
+            first.send_signal(signal.SIGKILL)
+            first.wait(timeout=30)
+            ros.spin_until(lambda: not loop.node.get_publishers_info_by_topic(
+                '/' + TOPIC_PROFILES), what='the killed node to leave the graph')
+            procs.start('dynamics_node', 'dyn')
+
+
 def test_without_dynamics_node_the_run_fails_clearly(procs, ros):
     start_path(procs)
     procs.start('optimizer_node', 'optimizer_node', timeout=0.5, retries=1)
