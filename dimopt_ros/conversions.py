@@ -153,19 +153,36 @@ def candidate_to_cdr(run_id: str, candidate_id: int, links, material: Material,
                      path_id: str = '', evaluator: str = '',
                      want_gradient: bool = False) -> bytes:
     """The CDR bytes of :func:`candidate_to_msg`'s message, to publish as they are."""
+    return candidates_to_cdr(run_id, [candidate_id], np.reshape(links, (1, 3)), material,
+                             path_id, evaluator, want_gradient)[0]
+
+
+def candidates_to_cdr(run_id: str, candidate_ids, links, material: Material,
+                      path_id: str = '', evaluator: str = '',
+                      want_gradient: bool = False) -> list[bytes]:
+    """:func:`candidate_to_cdr` of designs ``links`` (D x 3) with ids ``candidate_ids``:
+    one template, the ids and links filled for all at once."""
     w = CdrWriter()
     _header(w)
     w.string(run_id)
-    w.u32(int(candidate_id))
+    w.u32(0)
+    at_id = len(w.buf) - 4
     w.string(path_id)
     w.string(evaluator)
-    w.f64_array(np.asarray(links, dtype=float).reshape(3))
+    w.f64_array(np.zeros(3))
+    at_links = len(w.buf) - 24
     w.f64(material.mass_per_length)
     w.f64(material.radius)
     w.f64(material.gravity)
     w.string(material.elbow)
     w.boolean(want_gradient)
-    return w.bytes()
+    rows = np.empty((len(candidate_ids), len(w.buf)), dtype=np.uint8)
+    rows[:] = np.frombuffer(w.buf, dtype=np.uint8)
+    fields = rows.view(np.dtype({'names': ['id', 'links'], 'formats': ['<u4', ('<f8', 3)],
+                                 'offsets': [at_id, at_links], 'itemsize': len(w.buf)}))
+    fields['id'][:, 0] = candidate_ids
+    fields['links'][:, 0] = np.asarray(links, dtype=float)
+    return [r.tobytes() for r in rows]
 
 
 def candidate_from_cdr(data: bytes) -> CandidateData:
@@ -261,21 +278,71 @@ def profile_stamp_ns(p) -> int:
     return p.header.stamp.sec * 10 ** 9 + p.header.stamp.nanosec
 
 
-def profile_to_cdr(p: ProfileData) -> bytes:
-    """The CDR bytes of the TorqueProfile holding ``p``."""
-    w = CdrWriter()
+def _write_profile(w: CdrWriter, p: ProfileData) -> dict:
+    """Write ``p`` as a TorqueProfile; the byte offsets of its per-design fields."""
+    at = {}
     _header(w, p.stamp_ns)
     w.string(p.run_id)
     w.u32(p.candidate_id)
+    at['candidate_id'] = len(w.buf) - 4
     w.string(p.path_id)
     w.string(p.evaluator)
     w.f64_array(p.link_lengths)
+    at['link_lengths'] = len(w.buf) - 24
     for name in _PROFILE_ARRAYS:
-        w.f64_sequence(getattr(p, name))
+        values = getattr(p, name)
+        w.f64_sequence(values)
+        at[name] = len(w.buf) - 8 * np.size(values)
     w.f64(p.objective)
+    at['objective'] = len(w.buf) - 8
     w.boolean(p.feasible)
     w.string(p.reason)
+    return at
+
+
+def profile_to_cdr(p: ProfileData) -> bytes:
+    """The CDR bytes of the TorqueProfile holding ``p``."""
+    w = CdrWriter()
+    _write_profile(w, p)
     return w.bytes()
+
+
+def profiles_to_cdr(ev: Evaluation, candidates: list, path_id: str, evaluator: str,
+                    values, stamp_ns: int = 0) -> list[bytes]:
+    """``profile_to_cdr(profile_data(ev, i, candidates[i], ...))`` for every design ``i``
+    of ``ev``: the feasible designs of one run share one layout, so one template is
+    filled for all of them at once; the others are written one by one."""
+    out: list = [None] * len(candidates)
+    runs: dict = {}
+    for i, c in enumerate(candidates):
+        if ev.feasible[i] and not ev.reasons[i]:
+            runs.setdefault(c.run_id, []).append(i)
+        else:
+            out[i] = profile_to_cdr(profile_data(ev, i, c, path_id, evaluator, values[i],
+                                                 stamp_ns))
+    sources = {'positions': ev.q, 'velocities': ev.qd, 'accelerations': ev.qdd,
+               'torques': ev.tau, 'torque_jacobian': ev.dtau, 'velocity_jacobian': ev.dqd}
+    for idx in runs.values():
+        w = CdrWriter()
+        at = _write_profile(w, profile_data(ev, idx[0], candidates[idx[0]], path_id,
+                                            evaluator, values[idx[0]], stamp_ns))
+        names = ['candidate_id', 'link_lengths', 'objective'] + [
+            n for n in sources if sources[n] is not None]
+        formats = ['<u4', ('<f8', 3), '<f8'] + [('<f8', sources[n][0].size)
+                                                for n in names[3:]]
+        layout = np.dtype({'names': names, 'formats': formats,
+                           'offsets': [at[n] for n in names], 'itemsize': len(w.buf)})
+        rows = np.empty((len(idx), len(w.buf)), dtype=np.uint8)
+        rows[:] = np.frombuffer(w.buf, dtype=np.uint8)
+        fields = rows.view(layout)[:, 0]
+        fields['candidate_id'] = [candidates[i].candidate_id for i in idx]
+        fields['link_lengths'] = ev.links[idx]
+        fields['objective'] = np.asarray(values, dtype=float)[idx]
+        for n in names[3:]:
+            fields[n] = sources[n][idx].reshape(len(idx), -1)
+        for i, r in zip(idx, rows):
+            out[i] = r.tobytes()
+    return out
 
 
 def profile_from_cdr(data: bytes) -> ProfileData:

@@ -18,7 +18,7 @@ from typing import Callable, Optional
 import numpy as np
 from dimopt_msgs.msg import DesignCandidate, TorqueProfile
 
-from .conversions import candidate_to_cdr, evaluation_from_profiles
+from .conversions import candidate_to_cdr, candidates_to_cdr, evaluation_from_profiles
 from .core.errors import DimoptError, EvaluationError
 from .core.evaluate import Evaluation, Material
 
@@ -193,8 +193,13 @@ class GraphEvaluator:
 
     def _collect(self, ids: list, links, gradient: bool) -> list:
         names = self._names()
-        sent = {cid: self._send(cid, L, gradient, names, '')    # those without an answer
-                for cid, L in zip(ids, links) if self._pending[cid] is None}
+        todo = [i for i, c in enumerate(ids) if self._pending[c] is None]   # no answer yet
+        sent = {ids[i]: self._assign(names) for i in todo}
+        for name in set(sent.values()):          # one template per dynamics node
+            mine = [i for i in todo if sent[ids[i]] == name]
+            for data in candidates_to_cdr(self.run_id, [ids[i] for i in mine], links[mine],
+                                          self.material, self.path_id, name, gradient):
+                self._publish(data)
         for attempt in range(self.retries + 1):
             deadline = time.monotonic() + self.timeout
             with self._cond:

@@ -162,6 +162,32 @@ def test_profile_cdr_round_trips_and_stacks_into_the_batch_evaluation(gradient):
     assert e.value.field == 'times'
 
 
+@pytest.mark.parametrize('gradient', [False, True])
+def test_a_batch_of_answers_written_at_once_is_the_answers_written_one_by_one(gradient):
+    """The dynamics node writes the feasible answers of one run from one template: the
+    bytes must be those written one at a time (two runs, infeasible designs with their
+    reasons in between); the optimiser writes the candidates for one node likewise:
+    rclpy must read each as the message."""
+    path = _path()
+    rng = np.random.default_rng(3)
+    links = np.column_stack([np.ones(40), rng.uniform(0.2, 1.5, 40), rng.uniform(0.2, 1.5, 40)])
+    ev = evaluate(path, links, Material(gravity=9.81), gradient=gradient)
+    assert 0 < ev.feasible.sum() < 40
+    cands = [cv.CandidateData('run-a' if i % 3 else 'b', 7 * i, '', '', links[i], 1.0, 0.1,
+                              9.81, 'up', gradient) for i in range(40)]
+    values = rng.uniform(0.0, 5.0, 40)
+    one_by_one = [cv.profile_to_cdr(cv.profile_data(ev, i, c, 'p', '/dyn', values[i], 99))
+                  for i, c in enumerate(cands)]
+    assert cv.profiles_to_cdr(ev, cands, 'p', '/dyn', values, 99) == one_by_one
+    from rclpy.serialization import deserialize_message
+    mat = Material(gravity=9.81)
+    wire = cv.candidates_to_cdr('run-a', [c.candidate_id for c in cands], links, mat, 'p',
+                                '/dyn', gradient)
+    assert [deserialize_message(b, dm.DesignCandidate) for b in wire] == [
+        cv.candidate_to_msg('run-a', c.candidate_id, links[i], mat, 'p', '/dyn', gradient)
+        for i, c in enumerate(cands)]
+
+
 def test_bytes_that_are_not_the_message_raise_naming_the_field():
     from dimopt_ros.cdr import CdrError
     path = _path()

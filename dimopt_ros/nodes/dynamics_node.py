@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from ..conversions import (candidate_from_msg, from_wire, infeasible_profile,
                            joint_state_cdr, path_from_msg, path_from_nav, profile_data,
-                           profile_to_cdr)
+                           profiles_to_cdr)
 from ..core.errors import DimoptError
 from ..core.evaluate import evaluate
 from ..core.objective import objective
@@ -129,12 +129,12 @@ class DynamicsNode(Node):
         values, _ = objective('effort', ev.times, ev.tau, ev.qd)
         stream = self._states is not None and self._states.get_subscription_count() > 0
         stamp = self.get_clock().now().nanoseconds      # the streams start from it
-        profiles = [profile_data(ev, i, m, path_id, self.name, float(values[i]), stamp)
-                    for i, (m, _) in enumerate(items)]
-        for profile in profiles:          # the answers first, then the (long) stream
-            self._profiles.publish(profile_to_cdr(profile))
+        candidates = [m for m, _ in items]
+        for data in profiles_to_cdr(ev, candidates, path_id, self.name, values, stamp):
+            self._profiles.publish(data)  # the answers first, then the (long) stream
             self.served += 1
-        for profile in profiles if stream else ():
+        for profile in [profile_data(ev, i, m, path_id, self.name, float(values[i]), stamp)
+                        for i, m in enumerate(candidates)] if stream else ():
             try:
                 for data in joint_state_cdr(profile) if profile.feasible else ():
                     self._states.publish(data)
