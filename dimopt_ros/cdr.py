@@ -77,48 +77,67 @@ class CdrWriter:
 
 class CdrReader:
     """Reads fields in order; every read checks the bytes are there and names the field
-    (``what``) if not."""
+    (``what``) if not. (Each read is one method call: the loop reads two messages per
+    design evaluated.)"""
 
     def __init__(self, data: bytes, type_name: str) -> None:
-        self.data, self.type_name, self.pos = data, type_name, 4
+        self.data, self.type_name, self.pos, self.end = data, type_name, 4, len(data)
         if len(data) < 4 or data[:2] != ENCAPSULATION_LE[:2]:
             raise CdrError(f'{type_name}: not little-endian plain CDR '
                            f'(encapsulation {bytes(data[:4]).hex() or "missing"})')
 
-    def _take(self, n: int, align: int, what: str) -> int:
-        start = self.pos + (-(self.pos - 4) % align)
-        if start + n > len(self.data):
-            raise CdrError(f'{self.type_name}.{what}: message ends at byte '
-                           f'{len(self.data)}, field needs {start + n}')
-        self.pos = start + n
-        return start
+    def _short(self, what: str, need: int) -> CdrError:
+        return CdrError(f'{self.type_name}.{what}: message ends at byte {self.end}, '
+                        f'field needs {need}')
 
     def u32(self, what: str) -> int:
-        return _U32.unpack_from(self.data, self._take(4, 4, what))[0]
+        start = self.pos + (-self.pos & 3)        # 4-aligned: the origin, 4, is too
+        if start + 4 > self.end:
+            raise self._short(what, start + 4)
+        self.pos = start + 4
+        return _U32.unpack_from(self.data, start)[0]
 
     def i32(self, what: str) -> int:
-        return _I32.unpack_from(self.data, self._take(4, 4, what))[0]
+        start = self.pos + (-self.pos & 3)
+        if start + 4 > self.end:
+            raise self._short(what, start + 4)
+        self.pos = start + 4
+        return _I32.unpack_from(self.data, start)[0]
 
     def f64(self, what: str) -> float:
-        return _F64.unpack_from(self.data, self._take(8, 8, what))[0]
+        start = self.pos + (-(self.pos - 4) & 7)
+        if start + 8 > self.end:
+            raise self._short(what, start + 8)
+        self.pos = start + 8
+        return _F64.unpack_from(self.data, start)[0]
 
     def boolean(self, what: str) -> bool:
-        return self.data[self._take(1, 1, what)] != 0
+        if self.pos + 1 > self.end:
+            raise self._short(what, self.pos + 1)
+        self.pos += 1
+        return self.data[self.pos - 1] != 0
 
     def string(self, what: str) -> str:
         n = self.u32(what)
-        start = self._take(n, 1, what)
-        if n == 0 or self.data[start + n - 1] != 0:
+        start, stop = self.pos, self.pos + n
+        if stop > self.end:
+            raise self._short(what, stop)
+        if n == 0 or self.data[stop - 1] != 0:
             raise CdrError(f'{self.type_name}.{what}: string not NUL-terminated')
+        self.pos = stop
         try:
-            return bytes(self.data[start:start + n - 1]).decode('utf-8')
+            return str(self.data[start:stop - 1], 'utf-8')
         except UnicodeDecodeError as e:
             raise CdrError(f'{self.type_name}.{what}: not UTF-8 ({e})') from e
 
     def f64_array(self, n: int, what: str) -> NDArray[np.float64]:
         if n == 0:
             return np.zeros(0)
-        return np.frombuffer(self.data, '<f8', n, self._take(8 * n, 8, what))
+        start = self.pos + (-(self.pos - 4) & 7)
+        if start + 8 * n > self.end:
+            raise self._short(what, start + 8 * n)
+        self.pos = start + 8 * n
+        return np.frombuffer(self.data, '<f8', n, start)
 
     def f64_sequence(self, what: str) -> NDArray[np.float64]:
         return self.f64_array(self.u32(what), what)

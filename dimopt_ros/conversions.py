@@ -209,6 +209,32 @@ def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
                            gravity=msg.gravity, elbow=msg.elbow)
 
 
+def candidate_groups(candidates) -> tuple[dict, list]:
+    """Candidates (DesignCandidate or CandidateData) grouped to be evaluated together:
+    ``{(material, want_gradient): [(candidate, links (3,)), ...]}``, the links of all
+    checked at once; and ``[(candidate, reason)]`` for the malformed ones, the reason
+    naming the field as :func:`candidate_from_msg` does."""
+    by_key: dict = {}
+    for m in candidates:
+        by_key.setdefault((m.mass_per_length, m.radius, m.gravity, m.elbow,
+                           bool(m.want_gradient)), []).append(m)
+    groups: dict = {}
+    bad: list = []
+    for (*_material, gradient), ms in by_key.items():
+        links = np.array([np.asarray(m.link_lengths, dtype=float) for m in ms])
+        ok = np.isfinite(links).all(axis=1) & (links > 0.0).all(axis=1)
+        material = None
+        for m, L, good in zip(ms, links, ok):
+            try:
+                if not good or material is None:
+                    _, material = candidate_from_msg(m)     # raises naming the field
+            except InvalidParameterError as e:
+                bad.append((m, str(e)))
+                continue
+            groups.setdefault((material, gradient), []).append((m, L))
+    return groups, bad
+
+
 # -- torque profiles --------------------------------------------------------------------
 def _doubles(a) -> array.array:
     """A float64[] field's value: array.array takes the buffer as it is (the generated
@@ -312,14 +338,15 @@ def profiles_to_cdr(ev: Evaluation, candidates: list, path_id: str, evaluator: s
     """``profile_to_cdr(profile_data(ev, i, candidates[i], ...))`` for every design ``i``
     of ``ev``: the feasible designs of one run share one layout, so one template is
     filled for all of them at once; the others are written one by one."""
-    out: list = [None] * len(candidates)
-    runs: dict = {}
+    runs: dict = {}          # run id -> its feasible designs; None -> the others
     for i, c in enumerate(candidates):
-        if ev.feasible[i] and not ev.reasons[i]:
-            runs.setdefault(c.run_id, []).append(i)
-        else:
-            out[i] = profile_to_cdr(profile_data(ev, i, c, path_id, evaluator, values[i],
-                                                 stamp_ns))
+        runs.setdefault(c.run_id if ev.feasible[i] and not ev.reasons[i] else None,
+                        []).append(i)
+    out: list = [None] * len(candidates)
+    for run_id in [r for r, idx in runs.items() if r is None or len(idx) == 1]:
+        for i in runs.pop(run_id):           # no template for these
+            out[i] = profile_to_cdr(profile_data(ev, i, candidates[i], path_id, evaluator,
+                                                 values[i], stamp_ns))
     sources = {'positions': ev.q, 'velocities': ev.qd, 'accelerations': ev.qdd,
                'torques': ev.tau, 'torque_jacobian': ev.dtau, 'velocity_jacobian': ev.dqd}
     for idx in runs.values():

@@ -48,3 +48,41 @@ def test_node_keeps_running_until_interrupted(procs, ros, exe):
     assert p.poll() is None
     procs.stop_all()
     assert p.returncode == 0, procs.log(exe)
+
+
+def test_the_nodes_take_the_packaged_fast_dds_profile_unless_one_is_set(monkeypatch):
+    """run_node() points Fast DDS at config/fastdds_profiles.xml (installed in the
+    package's share/) only if the RMW is Fast DDS and the user set no profile file."""
+    from dimopt_ros.nodes.runner import use_dds_profile
+    for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                'RMW_IMPLEMENTATION'):
+        monkeypatch.delenv(key, raising=False)
+    ours = use_dds_profile()
+    assert ours and ours.endswith(os.path.join('share', 'dimopt_ros', 'config',
+                                               'fastdds_profiles.xml'))
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == ours and os.path.isfile(ours)
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/elsewhere/theirs.xml')
+    assert use_dds_profile() == '/elsewhere/theirs.xml'
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE')
+    monkeypatch.setenv('RMW_IMPLEMENTATION', 'rmw_cyclonedds_cpp')
+    assert use_dds_profile() is None and 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ
+
+
+@pytest.mark.skipif(not os.path.isdir('/dev/shm'), reason='no /dev/shm')
+def test_fast_dds_takes_the_profile_a_node_process_gets(procs, ros):
+    """Fast DDS reads the profile (an unreadable one would be logged and ignored): a
+    dynamics node's shared-memory segment is the profile's 4 MiB, not the default 512 KiB."""
+    def big_segments() -> set:
+        out = set()
+        for name in os.listdir('/dev/shm'):
+            try:
+                if name.startswith('fastrtps_') and os.path.getsize(
+                        os.path.join('/dev/shm', name)) >= 4 * 2 ** 20:
+                    out.add(name)
+            except OSError:       # a segment removed meanwhile
+                pass
+        return out
+    before = big_segments()
+    procs.start('dynamics_node', 'dyn_profile')
+    ros.spin_until(lambda: big_segments() - before, timeout=30.0,
+                   what='a 4 MiB shared-memory segment of the new dynamics node')

@@ -23,7 +23,7 @@ from nav_msgs.msg import Path as NavPath
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..conversions import (candidate_from_msg, from_wire, infeasible_profile,
+from ..conversions import (candidate_groups, from_wire, infeasible_profile,
                            joint_state_cdr, path_from_msg, path_from_nav, profile_data,
                            profiles_to_cdr)
 from ..core.errors import DimoptError
@@ -89,7 +89,7 @@ class DynamicsNode(Node):
     def _on_candidates(self, batch: list) -> None:
         """From the lane's thread: every candidate waiting (CDR bytes)."""
         paths, latest = dict(self.paths), self.latest    # the executor may add a path
-        batches: dict = {}        # (path id, material, gradient) -> [(candidate, links)]
+        by_path: dict = {}                 # path id -> candidates for this node
         for data in batch:
             try:
                 m = from_wire(data, DesignCandidate)
@@ -103,16 +103,16 @@ class DynamicsNode(Node):
                 self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: '
                              f'unknown path {m.path_id!r}')
                 continue
-            try:
-                links, material = candidate_from_msg(m)
-            except DimoptError as e:
-                self._refuse(m, path_id, str(e))
-                continue
-            batches.setdefault((path_id, material, m.want_gradient), []).append((m, links))
-        for (path_id, material, gradient), items in batches.items():
+            by_path.setdefault(path_id, []).append(m)
+        for path_id, ms in by_path.items():
+            groups, bad = candidate_groups(ms)
+            for m, reason in bad:
+                self._refuse(m, path_id, reason)
             step = max(1, self._batch // paths[path_id].samples)   # bounded memory
-            for k in range(0, len(items), step):
-                self._serve(paths[path_id], path_id, material, gradient, items[k:k + step])
+            for (material, gradient), items in groups.items():
+                for k in range(0, len(items), step):
+                    self._serve(paths[path_id], path_id, material, gradient,
+                                items[k:k + step])
 
     def _refuse(self, m: DesignCandidate, path_id: str, reason: str) -> None:
         self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: {reason}')

@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -28,6 +29,7 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
         print(f'usage: ros2 run dimopt_ros {name} [--ros-args -p NAME:=VALUE ...]\n')
         print(doc.strip())
         return 0
+    use_dds_profile()
     rclpy.init(args=argv)
     node = None
     try:
@@ -48,6 +50,27 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def use_dds_profile() -> Optional[str]:
+    """Before ``rclpy.init()``: our Fast DDS profile (``config/fastdds_profiles.xml``, a
+    larger shared-memory segment for the bursts of torque profiles) if the RMW is Fast
+    DDS and no profile file is set already; the file used, or None."""
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
+        return None
+    for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
+        if os.environ.get(key):
+            return os.environ[key]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        path = os.path.join(get_package_share_directory('dimopt_ros'), 'config',
+                            'fastdds_profiles.xml')
+    except (ImportError, LookupError, ValueError):
+        return None
+    if os.path.isfile(path):
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = path
+        return path
+    return None
 
 
 def take_queued(sub, limit: int = 1000) -> list:
