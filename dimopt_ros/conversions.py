@@ -409,6 +409,16 @@ _PER_SAMPLE = (('q', 'positions', 3), ('qd', 'velocities', 3),
 _JACOBIANS = (('dtau', 'torque_jacobian', 9), ('dqd', 'velocity_jacobian', 9))
 
 
+def _size(a) -> int:
+    return a.size if isinstance(a, np.ndarray) else len(a)
+
+
+def _flat(arrays: list) -> np.ndarray:
+    """The arrays (numpy arrays of any shape, or sequences) one after another, flat."""
+    return np.concatenate([a if getattr(a, 'ndim', 1) == 1 else np.ravel(a)
+                           for a in arrays] or [np.zeros(0)])
+
+
 def evaluation_from_profiles(links, profiles: Iterable,
                              gradient: bool) -> Evaluation:
     """Stack D profiles (TorqueProfile or :class:`ProfileData`: answers for designs
@@ -416,30 +426,30 @@ def evaluation_from_profiles(links, profiles: Iterable,
     and finiteness, for all profiles at once); raises naming the bad field."""
     profiles = list(profiles)
     links = np.asarray(links, dtype=float)
-    ok = [i for i, p in enumerate(profiles) if p.feasible]
-    times = np.asarray(profiles[ok[0]].times, dtype=float) if ok else np.zeros(0)
+    ok = [p for p in profiles if p.feasible]
+    feasible = np.array([bool(p.feasible) for p in profiles], dtype=bool)
+    times = np.asarray(ok[0].times, dtype=float).ravel() if ok else np.zeros(0)
     n = times.shape[0]
-    if any(np.size(profiles[i].times) != n for i in ok) or not np.array_equal(
-            np.array([profiles[i].times for i in ok]).reshape(len(ok), n),
-            np.broadcast_to(times, (len(ok), n))):
+    if any(_size(p.times) != n for p in ok) or not (
+            _flat([p.times for p in ok]).reshape(len(ok), n) == times).all():
         raise InvalidParameterError('times', n, 'profiles of one batch must share their '
                                     'times')
     fields = {}
     for key, name, per in _PER_SAMPLE + (_JACOBIANS if gradient else ()):
-        sizes = [np.size(getattr(profiles[i], name)) for i in ok]
-        bad = next((k for k in sizes if k != n * per), None)
+        shape = (n, 3) if per == 3 else (n, 3, 3)
+        arrays = [getattr(p, name) for p in ok]
+        bad = next((k for k in map(_size, arrays) if k != n * per), None)
         if bad is not None:
             raise InvalidParameterError(name, bad, f'must hold {per} values per sample '
                                         f'({n * per})')
-        out = np.zeros((len(profiles), n) + ((3,) if per == 3 else (3, 3)))
-        if ok:
-            out[ok] = np.array([getattr(profiles[i], name) for i in ok]).reshape(
-                (len(ok),) + out.shape[1:])
-        if not np.isfinite(out).all():
+        stacked = _flat(arrays)
+        if not np.isfinite(stacked).all():
             raise InvalidParameterError(name, 'non-finite', 'must be finite')
-        fields[key] = out
-    feasible = np.zeros(len(profiles), dtype=bool)
-    feasible[ok] = True
+        if len(ok) == len(profiles):
+            fields[key] = stacked.reshape((len(ok),) + shape)
+        else:
+            fields[key] = np.zeros((len(profiles),) + shape)
+            fields[key][feasible] = stacked.reshape((len(ok),) + shape)
     return Evaluation(links, times, fields['q'], fields['qd'], fields['qdd'], fields['tau'],
                       fields.get('dqd'), fields.get('dtau'), feasible,
                       tuple(p.reason for p in profiles))
