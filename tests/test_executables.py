@@ -52,12 +52,17 @@ def test_node_keeps_running_until_interrupted(procs, ros, exe):
 
 def test_the_nodes_take_the_packaged_fast_dds_profile_unless_one_is_set(monkeypatch):
     """run_node() points Fast DDS at config/fastdds_profiles.xml (installed in the
-    package's share/) only if the RMW is Fast DDS and the user set no profile file."""
+    package's share/) and asks for synchronous publication, only if the RMW is Fast DDS
+    and the user set neither."""
     from dimopt_ros.nodes.runner import use_dds_profile
     for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
-                'RMW_IMPLEMENTATION'):
+                'RMW_IMPLEMENTATION', 'RMW_FASTRTPS_PUBLICATION_MODE'):
         monkeypatch.delenv(key, raising=False)
     ours = use_dds_profile()
+    assert os.environ['RMW_FASTRTPS_PUBLICATION_MODE'] == 'SYNCHRONOUS'
+    monkeypatch.setenv('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')    # theirs stays
+    assert use_dds_profile() == ours
+    assert os.environ['RMW_FASTRTPS_PUBLICATION_MODE'] == 'ASYNCHRONOUS'
     assert ours and ours.endswith(os.path.join('share', 'dimopt_ros', 'config',
                                                'fastdds_profiles.xml'))
     assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == ours and os.path.isfile(ours)

@@ -53,11 +53,15 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
 
 
 def use_dds_profile() -> Optional[str]:
-    """Before ``rclpy.init()``: our Fast DDS profile (``config/fastdds_profiles.xml``, a
-    larger shared-memory segment for the bursts of torque profiles) if the RMW is Fast
-    DDS and no profile file is set already; the file used, or None."""
+    """Before ``rclpy.init()``, if the RMW is Fast DDS: synchronous publication unless
+    ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise (rmw_fastrtps's default hands every
+    sample to a writer thread: one more thread wake-up per message, 20-30 % of a run of
+    the loop when wake-ups are slow), and our Fast DDS profile
+    (``config/fastdds_profiles.xml``, a larger shared-memory segment for the bursts of
+    torque profiles) unless a profile file is set already; the profile used, or None."""
     if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') != 'rmw_fastrtps_cpp':
         return None
+    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
     for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE'):
         if os.environ.get(key):
             return os.environ[key]
