@@ -465,35 +465,49 @@ def header_frame_id(cdr: bytes) -> str:
     return cdr[16:16 + max(0, n - 1)].decode('utf-8', 'replace')
 
 
-_ROW_TYPES: dict = {}      # (row length, field offsets) -> structured dtype of a row
+_ROW_LAYOUTS: dict = {}    # (frame id length, prefix) -> (template row, its fields)
 
 
-def joint_state_rows(profile, stamp: Optional[float] = None) -> np.ndarray:
+def _joint_state_layout(frame_length: int, prefix: int) -> tuple:
+    """The JointState row of a frame id of ``frame_length`` bytes after ``prefix`` free
+    bytes: its constant bytes, and a structured type of the fields filled per sample."""
+    key = (frame_length, prefix)
+    if key not in _ROW_LAYOUTS:
+        w = CdrWriter()
+        _header(w, 0, 'x' * frame_length)        # stamp and frame id: filled per row
+        w.u32(len(JOINT_NAMES))
+        for name in JOINT_NAMES:
+            w.string(name)
+        offsets = []
+        for _field in ('position', 'velocity', 'effort'):
+            w.f64_sequence(np.zeros(3))
+            offsets.append(prefix + len(w.buf) - 24)
+        template = np.frombuffer(bytes(prefix) + w.bytes(), dtype=np.uint8)
+        fields = np.dtype({
+            'names': ['sec', 'nsec', 'frame', 'position', 'velocity', 'effort'],
+            'formats': ['<i4', '<u4', ('u1', frame_length), ('<f8', 3), ('<f8', 3),
+                        ('<f8', 3)],
+            'offsets': [prefix + 4, prefix + 8, prefix + 16, *offsets],
+            'itemsize': template.size})
+        _ROW_LAYOUTS[key] = (template, fields)
+    return _ROW_LAYOUTS[key]
+
+
+def joint_state_rows(profile, stamp: Optional[float] = None, prefix: int = 0) -> np.ndarray:
     """The joint-state stream of a profile (TorqueProfile or ProfileData) as an N x L
     array of bytes, row k the CDR serialisation of sample k's sensor_msgs/JointState
     (position, velocity, effort = torque), stamped ``stamp`` [s] (default: the
     profile's header stamp) + the sample time, with ``header.frame_id`` =
-    ``<run id>/<candidate id>``. Every sample has the same layout: one template, its
-    stamps and values filled for all samples at once (through a structured view)."""
+    ``<run id>/<candidate id>``; after ``prefix`` zero bytes per row (room for a record
+    header). Every sample has the same layout: one template per frame id length, the
+    stamps, frame id and values filled for all samples at once."""
     n = int(np.size(profile.times))
-    w = CdrWriter()
-    _header(w, 0, f'{profile.run_id}/{profile.candidate_id}')   # stamps: filled below
-    w.u32(len(JOINT_NAMES))
-    for name in JOINT_NAMES:
-        w.string(name)
-    offsets = []
-    for _field in ('position', 'velocity', 'effort'):
-        w.f64_sequence(np.zeros(3))
-        offsets.append(len(w.buf) - 24)
-    key = (len(w.buf), tuple(offsets))
-    if key not in _ROW_TYPES:
-        _ROW_TYPES[key] = np.dtype({
-            'names': ['sec', 'nsec', 'position', 'velocity', 'effort'],
-            'formats': ['<i4', '<u4', ('<f8', 3), ('<f8', 3), ('<f8', 3)],
-            'offsets': [4, 8, *offsets], 'itemsize': len(w.buf)})
-    rows = np.empty((n, len(w.buf)), dtype=np.uint8)
-    rows[:] = np.frombuffer(w.buf, dtype=np.uint8)
-    fields = rows.view(_ROW_TYPES[key])[:, 0]
+    frame = f'{profile.run_id}/{profile.candidate_id}'.encode('utf-8')
+    template, layout = _joint_state_layout(len(frame), prefix)
+    rows = np.empty((n, template.size), dtype=np.uint8)
+    rows[:] = template
+    fields = rows.view(layout)[:, 0]
+    fields['frame'] = np.frombuffer(frame, dtype=np.uint8)
     t = (profile_stamp_ns(profile) * 1e-9 if stamp is None else stamp) + np.asarray(
         profile.times, dtype=float)
     sec = np.floor(t)

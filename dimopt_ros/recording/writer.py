@@ -158,28 +158,28 @@ class RunRecorder:
                                  data=data, sequence=self._counts[cid])
         self._counts[cid] += 1
 
-    def _write_rows(self, cid: int, rows: np.ndarray, now: int) -> None:
-        """Messages ``rows`` (K x L bytes, one message each) at log times ``now``,
-        ``now`` + 1 ns, ...: written as the records ``Writer.add_message`` would write,
-        all at once into the open chunk (a Python call per message costs more than the
-        rest of the loop: 100 samples per evaluation)."""
-        k, length = rows.shape
+    def _write_rows(self, cid: int, records: np.ndarray, now: int) -> None:
+        """Messages at log times ``now``, ``now`` + 1 ns, ...: ``records`` is K x (31 +
+        L) bytes, row k message k's data after 31 bytes left for its record header. They
+        are written as the records ``Writer.add_message`` would write, all at once into
+        the open chunk (a Python call per message costs more than the rest of the loop:
+        100 samples per evaluation)."""
+        k, length = records.shape[0], records.shape[1] - 31
         start = max(now, self._last.get(cid, -1) + 1)
         times = start + np.arange(k, dtype=np.uint64)
         chunk = getattr(self._writer, '_Writer__chunk_builder', None)
         stats = getattr(self._writer, '_Writer__statistics', None)
         if chunk is None or stats is None or k == 0:     # another mcap: one by one
             for i in range(k):
-                self._write_message(cid, int(times[i]), rows[i].tobytes())
+                self._write_message(cid, int(times[i]), records[i, 31:].tobytes())
             return
-        records = np.empty(k, dtype=_message_records(length))
-        records['opcode'] = 0x05
-        records['length'] = 22 + length
-        records['channel'] = cid
-        records['sequence'] = self._counts[cid] + np.arange(k)
-        records['log_time'] = times
-        records['publish_time'] = times
-        records['data'] = rows
+        header = records.view(_message_header(length))[:, 0]
+        header['opcode'] = 0x05
+        header['length'] = 22 + length
+        header['channel'] = cid
+        header['sequence'] = self._counts[cid] + np.arange(k)
+        header['log_time'] = times
+        header['publish_time'] = times
         base = chunk.record_writer.count
         if chunk.num_messages == 0:
             chunk.message_start_time = start
@@ -263,12 +263,13 @@ class RunRecorder:
 
 
 @functools.lru_cache(maxsize=64)
-def _message_records(length: int) -> np.dtype:
-    """An MCAP Message record with ``length`` bytes of data, as a structured type."""
+def _message_header(length: int) -> np.dtype:
+    """The header of an MCAP Message record with ``length`` bytes of data after it, as a
+    structured type over the whole record."""
     return np.dtype({'names': ['opcode', 'length', 'channel', 'sequence', 'log_time',
-                               'publish_time', 'data'],
-                     'formats': ['u1', '<u8', '<u2', '<u4', '<u8', '<u8', ('u1', length)],
-                     'offsets': [0, 1, 9, 11, 15, 23, 31], 'itemsize': 31 + length})
+                               'publish_time'],
+                     'formats': ['u1', '<u8', '<u2', '<u4', '<u8', '<u8'],
+                     'offsets': [0, 1, 9, 11, 15, 23], 'itemsize': 31 + length})
 
 
 class _BlockIndex(MessageIndex):
@@ -291,7 +292,7 @@ class _Stream:
 
     def rows(self) -> np.ndarray:
         from ..conversions import joint_state_rows
-        return joint_state_rows(self.profile)
+        return joint_state_rows(self.profile, prefix=31)      # room for record headers
 
 
 def _strings(d: dict) -> dict:
