@@ -499,23 +499,35 @@ def joint_state_rows(profile, stamp: Optional[float] = None, prefix: int = 0) ->
     (position, velocity, effort = torque), stamped ``stamp`` [s] (default: the
     profile's header stamp) + the sample time, with ``header.frame_id`` =
     ``<run id>/<candidate id>``; after ``prefix`` zero bytes per row (room for a record
-    header). Every sample has the same layout: one template per frame id length, the
-    stamps, frame id and values filled for all samples at once."""
-    n = int(np.size(profile.times))
-    frame = f'{profile.run_id}/{profile.candidate_id}'.encode('utf-8')
-    template, layout = _joint_state_layout(len(frame), prefix)
-    rows = np.empty((n, template.size), dtype=np.uint8)
+    header)."""
+    return joint_state_block([profile], prefix, None if stamp is None else [stamp])
+
+
+def joint_state_block(profiles: list, prefix: int = 0,
+                      stamps: Optional[list] = None) -> np.ndarray:
+    """:func:`joint_state_rows` of several profiles, one after another, filled at once:
+    every sample of frame ids of one length has the same layout (one template). The
+    frame ids (``<run id>/<candidate id>``) must be of one length."""
+    frames = [f'{p.run_id}/{p.candidate_id}'.encode('utf-8') for p in profiles]
+    if len({len(f) for f in frames}) != 1:
+        raise ValueError('joint_state_block: frame ids of different lengths')
+    counts = [int(np.size(p.times)) for p in profiles]
+    template, layout = _joint_state_layout(len(frames[0]), prefix)
+    rows = np.empty((sum(counts), template.size), dtype=np.uint8)
     rows[:] = template
     fields = rows.view(layout)[:, 0]
-    fields['frame'] = np.frombuffer(frame, dtype=np.uint8)
-    t = (profile_stamp_ns(profile) * 1e-9 if stamp is None else stamp) + np.asarray(
-        profile.times, dtype=float)
+    fields['frame'] = np.repeat(np.frombuffer(b''.join(frames), dtype=np.uint8).reshape(
+        len(frames), -1), counts, axis=0)
+    starts = [profile_stamp_ns(p) * 1e-9 for p in profiles] if stamps is None else stamps
+    t = np.repeat(np.asarray(starts, dtype=float), counts) + np.concatenate(
+        [np.asarray(p.times, dtype=float) for p in profiles])
     sec = np.floor(t)
     fields['sec'] = sec
     fields['nsec'] = np.minimum(np.round((t - sec) * 1e9), 999_999_999)
     for field, name in (('position', 'positions'), ('velocity', 'velocities'),
                         ('effort', 'torques')):
-        fields[field] = np.reshape(getattr(profile, name), (n, 3))
+        fields[field] = np.concatenate([np.reshape(getattr(p, name), (n, 3))
+                                        for p, n in zip(profiles, counts)])
     return rows
 
 

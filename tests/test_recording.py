@@ -452,13 +452,14 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
     for way in ('block', 'one by one'):
         files[way] = tmp_path / f'{way}.mcap'
         rec = RunRecorder(str(files[way]), {'run_id': way}, chunk_size=64 * 1024)
-        for k, p in enumerate(profiles):
-            now = 10 ** 15 + k * 10 ** 6
-            if way == 'block':
-                rec.record_stream(topic, cls, p, qos, now)
-            else:
-                for j, data in enumerate(cv.joint_state_cdr(p)):
-                    rec.record_raw(topic, cls, data, qos, now + j)
+        with rec._lock:             # the writer waits: the queue fills, blocks get merged
+            for k, p in enumerate(profiles):
+                now = 10 ** 15 + k * 10 ** 6
+                if way == 'block':
+                    rec.record_stream(topic, cls, p, qos, now)
+                else:
+                    for j, data in enumerate(cv.joint_state_cdr(p)):
+                        rec.record_raw(topic, cls, data, qos, now + j)
         rec.close({'outcome': 'finished'})
     read = {}
     for way, f in files.items():
@@ -487,3 +488,8 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
         assert checked == total
     assert read['block'] == read['one by one']
     assert [s for s, *_ in read['block']] == list(range(total))
+    from dimopt_ros.recording.writer import _merged, _Stream
+    items = [(topic, cls, _Stream(p, 0), qos, 0) for p in profiles[:20]]   # ids 0..19
+    assert [len(i[2].profiles) for i in _merged(items)] == [10, 10]    # 1 digit, 2 digits
+    items = [(topic, cls, _Stream(p, 0), qos, 0) for p in profiles[10:50]]
+    assert [len(i[2].profiles) for i in _merged(items)] == [16, 16, 8]

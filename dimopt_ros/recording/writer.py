@@ -112,8 +112,8 @@ class RunRecorder:
         writer thread builds and writes all of them at once."""
         if self.closed:
             return
-        self._queue.put((topic, msg_class, _Stream(profile), qos,
-                         time.time_ns() if stamp_ns is None else stamp_ns))
+        now = time.time_ns() if stamp_ns is None else stamp_ns
+        self._queue.put((topic, msg_class, _Stream(profile, now), qos, now))
 
     def _write_loop(self) -> None:
         """The writer thread: writes what is queued, in order, until the sentinel; at a
@@ -130,7 +130,7 @@ class RunRecorder:
                     items.append(self._queue.get_nowait())
                 except queue.Empty:
                     break
-            for item in items:
+            for item in _merged(items):
                 if item is None:
                     return
                 with self._lock:
@@ -146,7 +146,8 @@ class RunRecorder:
     def _write(self, topic: str, msg_class, data, qos: QoSProfile, now: int) -> None:
         cid = self._channel(topic, msg_class, qos)
         if isinstance(data, _Stream):
-            self._write_rows(cid, data.rows(), now)
+            self._write_rows(cid, data.rows(), data.log_times(
+                self._last.get(cid, -1) + 1))
             return
         if not isinstance(data, (bytes, bytearray, memoryview)):
             data = serialize_message(data)
@@ -158,15 +159,14 @@ class RunRecorder:
                                  data=data, sequence=self._counts[cid])
         self._counts[cid] += 1
 
-    def _write_rows(self, cid: int, records: np.ndarray, now: int) -> None:
-        """Messages at log times ``now``, ``now`` + 1 ns, ...: ``records`` is K x (31 +
-        L) bytes, row k message k's data after 31 bytes left for its record header. They
+    def _write_rows(self, cid: int, records: np.ndarray, times: np.ndarray) -> None:
+        """Messages at log times ``times`` [ns, increasing]: ``records`` is K x (31 + L)
+        bytes, row k message k's data after 31 bytes left for its record header. They
         are written as the records ``Writer.add_message`` would write, all at once into
         the open chunk (a Python call per message costs more than the rest of the loop:
         100 samples per evaluation)."""
         k, length = records.shape[0], records.shape[1] - 31
-        start = max(now, self._last.get(cid, -1) + 1)
-        times = start + np.arange(k, dtype=np.uint64)
+        start = int(times[0]) if k else 0
         chunk = getattr(self._writer, '_Writer__chunk_builder', None)
         stats = getattr(self._writer, '_Writer__statistics', None)
         if chunk is None or stats is None or k == 0:     # another mcap: one by one
@@ -285,14 +285,50 @@ class _BlockIndex(MessageIndex):
 
 
 class _Stream:
-    """A profile whose joint-state stream is to be written (built by the writer)."""
+    """Profiles whose joint-state streams are to be written (built by the writer), each
+    with the time it was queued."""
 
-    def __init__(self, profile) -> None:
-        self.profile = profile
+    def __init__(self, profile, now: int) -> None:
+        self.profiles, self.nows = [profile], [now]
+        self.frame = len(f'{profile.run_id}/{profile.candidate_id}')
+
+    LIMIT = 16      # profiles per block: about one chunk of rows
+
+    def take(self, other: '_Stream') -> bool:
+        """Append ``other`` if its rows have the same layout and this block is not full;
+        whether it did."""
+        if other.frame != self.frame or len(self.profiles) >= self.LIMIT:
+            return False
+        self.profiles += other.profiles
+        self.nows += other.nows
+        return True
 
     def rows(self) -> np.ndarray:
-        from ..conversions import joint_state_rows
-        return joint_state_rows(self.profile, prefix=31)      # room for record headers
+        from ..conversions import joint_state_block
+        return joint_state_block(self.profiles, prefix=31)     # room for record headers
+
+    def log_times(self, first: int) -> np.ndarray:
+        """[ns] each sample's log time: a profile's from when it was queued, one ns
+        apart, increasing from ``first`` on."""
+        out = []
+        for profile, now in zip(self.profiles, self.nows):
+            n = int(np.size(profile.times))
+            first = max(now, first)
+            out.append(first + np.arange(n, dtype=np.uint64))
+            first += n
+        return np.concatenate(out) if out else np.zeros(0, dtype=np.uint64)
+
+
+def _merged(items: list) -> list:
+    """``items`` with each run of stream items of one topic and layout made one item."""
+    out: list = []
+    for item in items:
+        if (item is not None and out and out[-1] is not None
+                and isinstance(item[2], _Stream) and isinstance(out[-1][2], _Stream)
+                and item[0] == out[-1][0] and out[-1][2].take(item[2])):
+            continue
+        out.append(item)
+    return out
 
 
 def _strings(d: dict) -> dict:
