@@ -23,8 +23,11 @@ import os
 import queue
 import threading
 import time
+import types
 from typing import Optional
 
+import lz4.frame
+import mcap.writer
 import numpy as np
 import yaml
 from mcap.opcode import Opcode
@@ -43,6 +46,13 @@ CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before com
 # against lz4's 9 % (bench/bench_graph.py); every MCAP reader takes both
 COMPRESSION = CompressionType.LZ4
 WRITER_NICE = 10    # the writer thread's nice value (the loop's threads keep theirs)
+# mcap compresses a chunk with lz4.frame.compress(data), the default level; level -3 (lz4's
+# "fast acceleration") compresses the loop's chunks about twice as fast to the same size
+# (joint-state stream 2.5:1, torque profiles 1.2:1 either way) and any lz4 reader reads
+# them. mcap's writer has no setting for it: its module's lz4 gets one with that level.
+LZ4_LEVEL = -3
+mcap.writer.lz4 = types.SimpleNamespace(frame=types.SimpleNamespace(
+    compress=functools.partial(lz4.frame.compress, compression_level=LZ4_LEVEL)))
 QUEUE_LIMIT = 4000  # messages (profiles: 10-25 kB each) queued for the writer, at most
 
 
