@@ -7,7 +7,8 @@ Every recorded topic (or those named) is published again with the QoS it was rec
 with, the CDR bytes unchanged, at the recorded log times divided by ``--rate`` and
 starting ``--start-offset`` seconds into the recording. Ends after the last message
 unless ``--loop``. With ``--wait-for-subscribers`` it starts once every replayed topic
-has a subscriber (as a test or a pipeline that must not miss the first message wants).
+has a subscriber, and half a second more for the subscribers to discover it (as a test
+or a pipeline that must not miss the first message, or get it late, wants).
 A missing, truncated or corrupt file is one clear error line, exit 2.
 """
 from __future__ import annotations
@@ -30,6 +31,9 @@ from .runner import run_node
 
 
 ACK_TIMEOUT = 5.0   # [s] how long the end waits for subscribers to acknowledge the data
+# [s] after every topic has a subscriber: discovery goes both ways, and a message sent
+# before the subscriber knows the replayer reaches it only by a later repair, out of time
+SETTLE = 0.5
 
 
 def message_class(type_name: str):
@@ -64,9 +68,11 @@ class ReplayNode(Node):
         if not msgs:
             self.done.set()
             return
-        while self.args.wait_for_subscribers and not all(
-                p.get_subscription_count() for p in self.pubs.values()):
-            if self.done.wait(0.05):
+        if self.args.wait_for_subscribers:
+            while not all(p.get_subscription_count() for p in self.pubs.values()):
+                if self.done.wait(0.05):
+                    return
+            if self.done.wait(SETTLE):
                 return
         t0 = msgs[0].log_time + int(self.args.start_offset * 1e9)
         msgs = [m for m in msgs if m.log_time >= t0]
