@@ -45,7 +45,6 @@ CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before com
 # lz4, not zstd: zstd's smaller files (-25 %) cost the loop about 18 % of its run time
 # against lz4's 9 % (bench/bench_graph.py); every MCAP reader takes both
 COMPRESSION = CompressionType.LZ4
-WRITER_NICE = 10    # the writer thread's nice value (the loop's threads keep theirs)
 # mcap compresses a chunk with lz4.frame.compress(data), the default level; level -3 (lz4's
 # "fast acceleration") compresses the loop's chunks about twice as fast to the same size
 # (joint-state stream 2.5:1, torque profiles 1.2:1 either way) and any lz4 reader reads
@@ -126,13 +125,9 @@ class RunRecorder:
         self._queue.put((topic, msg_class, _Stream(profile, now), qos, now))
 
     def _write_loop(self) -> None:
-        """The writer thread: writes what is queued, in order, until the sentinel; at a
-        lower CPU priority than the loop (Linux: a thread's own nice value), so that on
-        a busy machine it writes while the loop waits, not while the loop computes."""
-        try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICE)
-        except (AttributeError, OSError):       # not Linux, or not allowed: as it is
-            pass
+        """The writer thread: writes what is queued, in order, until the sentinel. (It
+        keeps the loop's CPU priority: at a lower one, nice 10, the loop ran faster on a
+        busy machine, but the writer starved, and a SIGKILL then found nothing on disk.)"""
         while True:
             items = [self._queue.get()]
             while len(items) < 256:          # what is already waiting, in one go
