@@ -3,6 +3,7 @@ that wait on conditions (never bare sleeps) and start node processes as ``ros2 r
 """
 from __future__ import annotations
 
+import math
 import os
 import random
 import subprocess
@@ -97,6 +98,19 @@ def ros():
                     text = what() if callable(what) else what
                     raise AssertionError(f'timed out after {timeout:g} s waiting for {text}')
                 self.executor.spin_once(timeout_sec=0.05)
+
+        def resend_until(self, send, cond, what: str, period: float = 0.5) -> None:
+            """Spin until ``cond()``, calling ``send()`` at once and then every ``period``
+            seconds: a first message may be lost while the far end is still matching
+            our reader, or still taking a latched message from another topic."""
+            sent = [-math.inf]
+
+            def sent_and_heard() -> bool:
+                if time.monotonic() - sent[0] > period:
+                    send()
+                    sent[0] = time.monotonic()
+                return cond()
+            self.spin_until(sent_and_heard, what=what)
 
     r = Ros()
     yield r

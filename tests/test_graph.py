@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -127,6 +126,11 @@ def test_hostile_input_is_rejected_and_the_node_keeps_serving(procs, ros):
                    and nav.get_subscription_count(), what='dyn to subscribe')
     good, bad_paths = _hostile_paths()
     paths.publish(good)
+    # the latched path and the first candidate travel on two topics and are taken by two
+    # threads: a candidate may come first (an unknown path, counted) - so re-send it
+    ros.resend_until(lambda: cands.publish(_good_candidate(0)),
+                     lambda: any(a.candidate_id == 0 for a in answers), 'a first answer')
+    before = procs.log('dyn').count('rejected candidate')
     cid = 0
 
     def still_served():
@@ -166,7 +170,7 @@ def test_hostile_input_is_rejected_and_the_node_keeps_serving(procs, ros):
     for h in hostile[:-1]:            # answered as infeasible, with the reason
         assert not by_id[h].feasible and by_id[h].reason, h
     assert hostile[-1] not in by_id   # unknown path: no answer, a counted rejection
-    rejected('candidate', len(hostile))
+    rejected('candidate', before + len(hostile))
     log = procs.log('dyn')
     assert 'velocities=30: must hold 3 values per sample (33)' in log
     assert 'positions=' in log and 'more than 100000 samples' in log
@@ -188,14 +192,9 @@ def test_a_burst_mixing_bad_and_good_candidates_is_answered_one_by_one(procs, ro
                    what='dyn to subscribe')
     good, _ = _hostile_paths()
     paths.publish(good)
-    sent = [0.0]
-
-    def answered_warm_up() -> bool:      # both ends matched: one candidate per 0.5 s
-        if time.monotonic() - sent[0] > 0.5:
-            cands.publish(_good_candidate(0))
-            sent[0] = time.monotonic()
-        return 0 in answers
-    ros.spin_until(answered_warm_up, what='a first answer')
+    ros.resend_until(lambda: cands.publish(_good_candidate(0)), lambda: 0 in answers,
+                     'a first answer')
+    before = procs.log('dyn').count('rejected candidate')
     rng = np.random.default_rng(7)
     links = np.column_stack([np.ones(300), rng.uniform(0.2, 2.0, (300, 2))])
     grav = {}
@@ -220,7 +219,7 @@ def test_a_burst_mixing_bad_and_good_candidates_is_answered_one_by_one(procs, ro
             if cid % 2:
                 np.testing.assert_array_equal(np.asarray(a.torque_jacobian),
                                               ev.dtau[0].ravel())
-    ros.spin_until(lambda: 'rejected candidate (42 so far)' in procs.log('dyn'),
+    ros.spin_until(lambda: f'rejected candidate ({before + 42} so far)' in procs.log('dyn'),
                    what='42 rejections logged')
 
 
@@ -243,14 +242,8 @@ def test_a_listener_that_never_takes_the_stream_does_not_stop_the_dynamics_node(
                    and stuck_sub.get_publisher_count(), what='dyn to match')
     paths.publish(path_to_msg(make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0,
                                                  samples=101)), 'p101'))
-    sent = [0.0]
-
-    def answered_warm_up() -> bool:
-        if time.monotonic() - sent[0] > 0.5:
-            cands.publish(_good_candidate(0))
-            sent[0] = time.monotonic()
-        return 0 in answers
-    ros.spin_until(answered_warm_up, what='a first answer')
+    ros.resend_until(lambda: cands.publish(_good_candidate(0)), lambda: 0 in answers,
+                     'a first answer')
     for cid in range(1, 301):
         cands.publish(_good_candidate(cid))
     ros.spin_until(lambda: answers >= set(range(1, 301)), what='300 answers')

@@ -81,15 +81,9 @@ def recorded(procs, ros, tmp_path):
                    what='the probe to hear optimizer_node and dyn')
     # both ends matched: dyn answers the probe's own warm-up candidate
     warm = loop.node.create_publisher(DesignCandidate, TOPIC_CANDIDATES, WORK_QOS)
-    sent = [0.0]
-
-    def warmed_up() -> bool:       # one warm-up candidate every half second
-        if time.monotonic() - sent[0] > 0.5:
-            warm.publish(candidate_to_msg('warmup', 0, [1.0, 1.0, 1.0], Material()))
-            sent[0] = time.monotonic()
-        return any(p.run_id == 'warmup' for p in live['profiles'])
-
-    ros.spin_until(warmed_up, what='warm-up')
+    ros.resend_until(lambda: warm.publish(candidate_to_msg('warmup', 0, [1.0, 1.0, 1.0],
+                                                           Material())),
+                     lambda: any(p.run_id == 'warmup' for p in live['profiles']), 'warm-up')
     for k in live:
         live[k].clear()
     loop.start('rec')
