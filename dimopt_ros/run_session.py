@@ -58,19 +58,20 @@ class RunSession:
 
     def __init__(self, run_id: str, settings: dict, topics: dict, publish: dict,
                  evaluators: Callable[[], list], timeout: float, retries: int,
-                 bag_dir: Optional[str], log, record_stream: bool = True) -> None:
+                 bag_dir: Optional[str], log, record_stream: bool = True,
+                 open_recorder: Callable = RunRecorder) -> None:
         self.run_id, self.settings, self.topics = run_id, settings, topics
         self.record_stream = record_stream
         self.publish, self.log = publish, log
         self.evaluators, self.timeout, self.retries = evaluators, timeout, retries
         self.started = time.time()
         self.evaluator: Optional[GraphEvaluator] = None
-        self.recorder: Optional[RunRecorder] = None
+        self.recorder = None      # a RunRecorder, or a RemoteRecorder of the node's process
         self._result_heard = threading.Event()
         self._outcome: Optional[dict] = None      # set once the result is out
         self.path = os.path.join(bag_dir, f'{run_id}.mcap') if bag_dir else ''
         if self.path:
-            self.recorder = RunRecorder(self.path, {
+            self.recorder = open_recorder(self.path, {
                 'run_id': run_id, 'settings': settings, 'seed': settings.get('seed'),
                 'package_version': __version__, 'started_ns': time.time_ns(),
                 'outcome': 'running'})
@@ -86,7 +87,7 @@ class RunSession:
             self.recorder.record_raw(self.topics[key], spec[0], data, spec[2])
             if key == 'profiles' and self.record_stream and msg.feasible:
                 js = LOOP_TOPICS['joint_states']      # the stream the profile stands for
-                self.recorder.record_stream(self.topics['joint_states'], js[0], msg, js[2])
+                self.recorder.record_stream(self.topics['joint_states'], js[0], data, js[2])
             if key == 'result':
                 self._result_heard.set()
 

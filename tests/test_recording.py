@@ -26,6 +26,7 @@ from dimopt_ros.core.evaluate import Material
 from dimopt_ros.interfaces import (RECORD_QOS, STREAM_QOS, TOPIC_CANDIDATES,
                                    TOPIC_JOINT_STATES, TOPIC_PROFILES, TOPIC_STATUS,
                                    WORK_QOS)
+from dimopt_ros.recording.errors import RecordingError
 from dimopt_ros.recording.reader import read_bag
 from dimopt_ros.recording.writer import RunRecorder
 
@@ -162,7 +163,7 @@ def test_recording_follows_the_rosbag2_conventions(recorded):
         assert text.startswith('# The joint motion')
         assert f'\n{"=" * 80}\nMSG: std_msgs/Header\n' in text
         assert text.count('MSG: builtin_interfaces/Time') == 1
-        assert summary.chunk_indexes and all(c.compression == 'lz4'
+        assert summary.chunk_indexes and all(c.compression == 'zstd'
                                              for c in summary.chunk_indexes)
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         info = yaml.safe_load(metadata['rosbag2']['serialized_metadata'])
@@ -182,18 +183,33 @@ def test_recording_follows_the_rosbag2_conventions(recorded):
         assert channel.metadata['topic_type_hash'] == f'RIHS0{h.version}_{h.value.hex()}'
 
 
-def _kill_mid_run(procs, ros, sig):
+def _kill_mid_run(procs, ros, sig, recorder_too: bool = False):
+    """Kill the optimiser with ``sig`` mid-run (after its recorder process, with
+    SIGKILL, if ``recorder_too``); the recording's path and the evaluations seen."""
     start_path(procs, samples=101)
     procs.start('dynamics_node', 'dyn')
     victim = procs.start('optimizer_node', 'optimizer_node', method='dfp')
     loop = Loop(ros)
     loop.start('killed')
     ros.spin_until(lambda: loop.evaluations('killed') >= 60, what='60 evaluations')
+    path = str(procs.tmp / 'bags' / 'killed.mcap')
+    if recorder_too:       # once it wrote chunks (it runs at a lower priority)
+        ros.spin_until(lambda: os.path.getsize(path) > 500_000, what='chunks on disk')
+        recorder, = _children(victim.pid)
+        os.kill(recorder, signal.SIGKILL)
     victim.send_signal(sig)
     victim.wait(timeout=WAIT)
-    files = glob.glob(str(procs.tmp / 'bags' / 'killed.mcap'))
-    assert files
-    return files[0], loop.evaluations('killed')
+    assert os.path.isfile(path)
+    return path, loop.evaluations('killed')
+
+
+def _children(pid: int) -> list:
+    """The pids of the processes ``pid`` started (Linux /proc)."""
+    out = []
+    for task in glob.glob(f'/proc/{pid}/task/*/children'):
+        with open(task) as f:
+            out += [int(c) for c in f.read().split()]
+    return out
 
 
 def test_sigterm_mid_run_leaves_a_complete_file(procs, ros):
@@ -206,8 +222,24 @@ def test_sigterm_mid_run_leaves_a_complete_file(procs, ros):
     assert len(messages) == len(bag.messages)
 
 
-def test_sigkill_mid_run_leaves_recoverable_chunks(procs, ros, tmp_path):
+def test_sigkill_of_the_optimiser_leaves_a_complete_file(procs, ros):
+    """The recorder process outlives a SIGKILLed optimiser: it reads the rest of the
+    pipe and finishes the file (only what the optimiser had not yet handed to the pipe,
+    the last milliseconds, is lost)."""
+    from dimopt_ros.recording.reader import is_finished
     path, seen = _kill_mid_run(procs, ros, signal.SIGKILL)
+    ros.spin_until(lambda: is_finished(path), what=f'{path} to be finished')
+    bag = read_bag(path)
+    assert bag.run_metadata()['outcome'] == 'interrupted'
+    assert len(bag.on('/dimopt/candidates')) >= 20
+    feasible = sum(m.decoded.feasible for m in bag.on('/dimopt/torque_profiles'))
+    assert 101 * (feasible - 1) <= len(bag.on('/dimopt/joint_states')) <= 101 * feasible
+    messages, _ = rosbags_read(path)
+    assert len(messages) == len(bag.messages)
+
+
+def test_sigkill_of_the_recorder_leaves_recoverable_chunks(procs, ros, tmp_path):
+    path, seen = _kill_mid_run(procs, ros, signal.SIGKILL, recorder_too=True)
     res = run_cli('inspect', path, check=False)
     assert res.returncode == 2 and 'dimopt recover' in res.stderr
     out = tmp_path / 'recovered.mcap'
@@ -350,7 +382,6 @@ def test_the_writer_thread_keeps_order_and_a_full_disk_is_reported(tmp_path):
     no space left) is reported by close() as a RecordingError, not lost in the thread."""
     import threading
 
-    from dimopt_ros.recording.errors import RecordingError
     good = tmp_path / 'good.mcap'
     rec = RunRecorder(str(good), {'run_id': 'good'})
     cands = [candidate_to_msg('good', i, [1.0, 1.0, 0.9], Material()) for i in range(400)]
@@ -424,7 +455,7 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
     the open chunk. The file must be what add_message, one message at a time, writes:
     the same messages, sequences and log times; statistics that count them; and every
     message index entry pointing at its record (checked in the decompressed chunks)."""
-    import lz4.frame
+    import zstandard
     from mcap.records import Chunk, MessageIndex, Statistics
     from mcap.stream_reader import StreamReader
 
@@ -442,6 +473,7 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
                                 'p', '/dyn', 1.0, 1_700_000_000_123_456_789 + i)
                 for i in range(len(links))]
     cls, topic, qos = LOOP_TOPICS['joint_states']
+    pcls, ptopic, pqos = LOOP_TOPICS['profiles']
     files = {}
     for way in ('block', 'one by one'):
         files[way] = tmp_path / f'{way}.mcap'
@@ -449,6 +481,7 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
         with rec._lock:             # the writer waits: the queue fills, blocks get merged
             for k, p in enumerate(profiles):
                 now = 10 ** 15 + k * 10 ** 6
+                rec.record_raw(ptopic, pcls, cv.profile_to_cdr(p), pqos, now - 500)
                 if way == 'block':
                     rec.record_stream(topic, cls, p, qos, now)
                 else:
@@ -456,22 +489,24 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
                         rec.record_raw(topic, cls, data, qos, now + j)
         rec.close({'outcome': 'finished'})
     read = {}
+    total += len(profiles)
     for way, f in files.items():
         with open(f, 'rb') as fh:
             reader = make_reader(fh)
-            read[way] = [(m.sequence, m.log_time, m.publish_time, m.data)
-                         for _, _, m in reader.iter_messages()]
+            read[way] = [(c.topic, m.sequence, m.log_time, m.publish_time, m.data)
+                         for _, c, m in reader.iter_messages()]
             stats = reader.get_summary().statistics
         assert stats.message_count == len(read[way]) == total
-        assert stats.channel_message_counts == {1: total}
+        assert stats.channel_message_counts == {1: len(profiles), 2: total - len(profiles)}
         assert (stats.message_start_time, stats.message_end_time) == (
-            read[way][0][1], read[way][-1][1])
+            read[way][0][2], read[way][-1][2])
         checked = 0
         with open(f, 'rb') as fh:
             chunk = None
             for record in StreamReader(fh, skip_magic=False, emit_chunks=True).records:
                 if isinstance(record, Chunk):
-                    chunk = lz4.frame.decompress(record.data)
+                    chunk = zstandard.ZstdDecompressor().decompressobj().decompress(
+                        record.data)
                 elif isinstance(record, MessageIndex):
                     for log_time, offset in record.records:
                         assert chunk[offset] == 0x05
@@ -481,9 +516,129 @@ def test_a_stream_written_at_once_is_the_file_written_message_by_message(tmp_pat
                 assert not isinstance(record, Statistics) or record.message_count == checked
         assert checked == total
     assert read['block'] == read['one by one']
-    assert [s for s, *_ in read['block']] == list(range(total))
-    from dimopt_ros.recording.writer import _merged, _Stream
-    items = [(topic, cls, _Stream(p, 0), qos, 0) for p in profiles[:20]]   # ids 0..19
-    assert [len(i[2].profiles) for i in _merged(items)] == [10, 10]    # 1 digit, 2 digits
-    items = [(topic, cls, _Stream(p, 0), qos, 0) for p in profiles[10:50]]
-    assert [len(i[2].profiles) for i in _merged(items)] == [16, 16, 8]
+    for t in (topic, ptopic):
+        assert [s for tp, s, *_ in read['block'] if tp == t] == list(range(
+            len(profiles) if t == ptopic else total - len(profiles)))
+
+
+def test_streams_of_interleaved_profiles_are_gathered_into_blocks():
+    """The writer holds a stream back for the next profiles' streams to join it (up to
+    16, of one row layout); other messages pass it; the sentinel, or a wait with nothing
+    new, lets it go."""
+    from dimopt_ros.conversions import ProfileData
+    from dimopt_ros.recording.writer import _gathered, _Stream
+
+    def stream(cid):
+        p = ProfileData('g', cid, '', '', np.ones(3), np.zeros(2), *[np.zeros(6)] * 4,
+                        np.zeros(0), np.zeros(0), 0.0, True, '', 0)
+        return ('/js', None, _Stream(p, 0), None, 0)
+
+    def sizes(out):
+        return [len(i[2].profiles) if i is not None and isinstance(i[2], _Stream) else i
+                for i in out]
+    out, held = _gathered([stream(c) for c in range(20)] + [None], None)  # ids 0..19
+    assert sizes(out) == [10, 10, None] and held is None     # 1 digit, 2 digits
+    out, held = _gathered([stream(c) for c in range(10, 50)], None)
+    assert sizes(out) == [16, 16] and sizes([held]) == [8]
+    out, held = _gathered([], held)                         # nothing came: it goes
+    assert sizes(out) == [8] and held is None
+    items = []
+    for c in range(10, 30):
+        items += [('/p', None, b'profile', None, 0), stream(c)]
+    out, held = _gathered(items, None)
+    assert [i[2] if i[0] == '/p' else len(i[2].profiles) for i in out] == \
+        [b'profile'] * 17 + [16] + [b'profile'] * 3
+    assert len(held[2].profiles) == 4
+    out, held = _gathered([('/p', None, b'x', None, 0), None], held)
+    assert [i if i is None else i[0] for i in out] == ['/p', '/js', None] and held is None
+
+
+def _profiles_cdr(n: int) -> list:
+    from dimopt_ros import conversions as cv
+    from dimopt_ros.core.evaluate import evaluate
+    from dimopt_ros.core.trajectory import PathSpec, make_path
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=31))
+    links = np.array([[1.0, 1.0, 0.9], [1.0, 1.1, 1.0], [1.0, 1.2, 0.8]] * (n // 3 + 1))[:n]
+    ev = evaluate(path, links)
+    return [cv.profile_to_cdr(cv.profile_data(
+        ev, i, cv.CandidateData('proc', i, '', '', links[i], 1.0, 0.1, 0.0, 'up', False),
+        'p', '/dyn', 1.0, 1_700_000_000_000_000_000 + i)) for i in range(n)]
+
+
+def _record_a_run(rec, profiles: list) -> None:
+    from dimopt_ros.interfaces import LOOP_TOPICS
+    pcls, ptopic, pqos = LOOP_TOPICS['profiles']
+    jcls, jtopic, jqos = LOOP_TOPICS['joint_states']
+    ptopic, jtopic = '/' + ptopic, '/' + jtopic
+    for k, data in enumerate(profiles):
+        now = 10 ** 15 + k * 10 ** 6
+        rec.record('/dimopt/status', OptimizationStatus(run_id='proc', iteration=k),
+                   STREAM_QOS, stamp_ns=now - 10)
+        rec.record_raw(ptopic, pcls, data, pqos, now)
+        # the bytes just recorded (sent by reference), or a copy (sent again)
+        rec.record_stream(jtopic, jcls, data if k % 2 else bytes(bytearray(data)), jqos,
+                          now + 1)
+
+
+def _file_messages(path: str) -> list:
+    """(topic, sequence, log time, data) of every message; status messages decoded
+    (rclpy's serialisation leaves padding bytes as they were in memory)."""
+    with open(path, 'rb') as f:
+        return [(c.topic, m.sequence, m.log_time, deserialize_message(
+            m.data, OptimizationStatus) if c.topic == '/dimopt/status' else m.data)
+                for _, c, m in make_reader(f).iter_messages()]
+
+
+def test_the_recorder_process_writes_what_the_writer_thread_writes(tmp_path):
+    """The optimiser records through its recorder process: the file holds what a
+    RunRecorder in the same process writes from the same calls, streams included."""
+    from dimopt_ros.recording.service import RecorderProcess
+    profiles = _profiles_cdr(40)
+    with RunRecorder(str(tmp_path / 'thread.mcap'), {'run_id': 'proc'}) as rec:
+        _record_a_run(rec, profiles)
+    process = RecorderProcess()
+    try:
+        with process.open(str(tmp_path / 'process.mcap'), {'run_id': 'proc'}) as rec:
+            _record_a_run(rec, profiles)
+        with pytest.raises(RecordingError, match='process.mcap.*exists'):   # at once
+            process.open(str(tmp_path / 'process.mcap'), {'run_id': 'again'})
+    finally:
+        process.close()
+    here, there = (_file_messages(str(tmp_path / f)) for f in ('thread.mcap', 'process.mcap'))
+    assert len(here) == 40 * (1 + 1 + 31) and here == there
+    assert read_bag(str(tmp_path / 'process.mcap')).run_metadata()['outcome'] == 'finished'
+    messages, _ = rosbags_read(str(tmp_path / 'process.mcap'))
+    assert len(messages) == len(there)
+
+
+def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
+    """The pipe's end (the optimiser gone) finishes every open recording, as
+    interrupted; a recording whose process died fails with a clear error at close, and
+    the next one starts a new process."""
+    from dimopt_ros.recording.reader import is_finished
+    from dimopt_ros.recording.service import RecorderProcess
+    profiles = _profiles_cdr(10)
+    process = RecorderProcess()
+    rec = process.open(str(tmp_path / 'left-open.mcap'), {'run_id': 'left'})
+    _record_a_run(rec, profiles)
+    process.close()                   # the node ends without closing the recording
+    path = str(tmp_path / 'left-open.mcap')
+    assert is_finished(path)
+    bag = read_bag(path)
+    assert bag.run_metadata()['outcome'] == 'interrupted'
+    assert len(bag.on('/dimopt/torque_profiles')) == 10
+    assert len(bag.on('/dimopt/joint_states')) == 10 * 31
+    process = RecorderProcess()
+    try:
+        rec = process.open(str(tmp_path / 'killed.mcap'), {'run_id': 'killed'})
+        first = process.pid
+        os.kill(first, signal.SIGKILL)
+        _record_a_run(rec, profiles)
+        with pytest.raises(RecordingError, match='killed.mcap.*recorder process'):
+            rec.close()
+        with process.open(str(tmp_path / 'next.mcap'), {'run_id': 'next'}) as rec:
+            _record_a_run(rec, profiles)
+        assert process.pid != first
+        assert len(_file_messages(str(tmp_path / 'next.mcap'))) == 10 * 33
+    finally:
+        process.close()

@@ -5,7 +5,8 @@ nodes share), collects ``dimopt/torque_profiles``, computes the objective from t
 it received and steps the core's search. Publishes ``dimopt/status`` while running and
 ``dimopt/result`` (latched) at the end. A run starts on start-up (``autostart``) or on a
 ``dimopt/run_request`` message; the path comes from ``dimopt/path``. With ``record`` each
-run is written to ``<bag_dir>/<run id>.mcap`` (every message of the loop).
+run is written to ``<bag_dir>/<run id>.mcap`` (every message of the loop) by the node's
+recorder process (``dimopt_ros.recording.service``).
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from ..graph_evaluator import Handshake, dynamics_nodes
 from ..interfaces import LOOP_TOPICS as TOPICS
 from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
+from ..recording.service import RecorderProcess
 from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
 from .runner import Lane, run_node, take_queued
 
@@ -40,6 +42,8 @@ class OptimizerNode(Node):
         self.ignored: Counter = Counter()
         self.received: Counter = Counter()   # raw messages taken, per topic key
         self._handshake = Handshake()      # pings the dynamics nodes before each run
+        # writes the recordings; it takes a second to start: at once if recording
+        self._recorders = RecorderProcess(start=self.get_parameter('record').value)
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
         threading.Thread(target=self._work, daemon=True).start()
         self._pubs = {k: self.create_publisher(*TOPICS[k])
@@ -109,7 +113,8 @@ class OptimizerNode(Node):
                 run_id, settings, self.topics, {k: v.publish for k, v in self._pubs.items()},
                 self._evaluators, p('timeout').value, p('retries').value,
                 p('bag_dir').value if p('record').value else None, self.get_logger(),
-                p('record_joint_states').value)
+                p('record_joint_states').value,
+                self._recorders.open)
         except DimoptError as e:
             self.get_logger().error(f'run {run_id} not started: {e}')
             return
@@ -135,6 +140,7 @@ class OptimizerNode(Node):
     def destroy_node(self) -> None:
         if self.session is not None:
             self.session.cancel('the optimiser node shut down')
+        self._recorders.close()
         self._lane.close()
         super().destroy_node()
 

@@ -5,31 +5,33 @@ the bytes as a raw rclpy subscription took them from DDS (:meth:`RunRecorder.rec
 or as rclpy serialises a message (:meth:`RunRecorder.record`; rmw_fastrtps may pad that
 buffer past the CDR end, which strict readers such as rosbags refuse, so the optimiser
 records what it hears on the wire); channel metadata ``offered_qos_profiles``
-and ``topic_type_hash``; log times monotonic per channel; lz4-compressed chunks; a
+and ``topic_type_hash``; log times monotonic per channel; zstd-compressed chunks; a
 ``rosbag2`` metadata record and the run's own ``dimopt`` metadata records.
 
 Messages are queued and written by the recorder's own thread (compression and file
-writes stay off the loop's path), in the order they were queued, with the time they were
-queued as log time. The file is flushed after every write, so each completed chunk is on
-disk (in the kernel's hands) as soon as the writer emits it; :meth:`RunRecorder.close`
-writes what is still queued and always finishes the file (summary, footer); it is safe
-to call from any thread, more than once.
+writes stay off the loop's path), in the order they were queued (a profile's joint-state
+stream may come after later profiles: streams are written in blocks), with the time they
+were queued as log time. The file is flushed after every batch of writes, so each
+completed chunk is on disk (in the kernel's hands) as soon as the writer emits it;
+:meth:`RunRecorder.close` writes what is still queued and always finishes the file
+(summary, footer); it is safe to call from any thread, more than once.
 """
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import os
-import queue
+import struct
 import threading
 import time
 import types
 from typing import Optional
 
-import lz4.frame
 import mcap.writer
 import numpy as np
 import yaml
+import zstandard
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
@@ -42,27 +44,45 @@ from .qos import qos_yaml
 from .schema import message_definition, ros_type_name, type_hash
 
 CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before compression
-# lz4, not zstd: zstd's smaller files (-25 %) cost the loop about 18 % of its run time
-# against lz4's 9 % (bench/bench_graph.py); every MCAP reader takes both
-COMPRESSION = CompressionType.LZ4
-# mcap compresses a chunk with lz4.frame.compress(data), the default level; level -3 (lz4's
-# "fast acceleration") compresses the loop's chunks about twice as fast to the same size
-# (joint-state stream 2.5:1, torque profiles 1.2:1 either way) and any lz4 reader reads
-# them. mcap's writer has no setting for it: its module's lz4 gets one with that level.
-LZ4_LEVEL = -3
-mcap.writer.lz4 = types.SimpleNamespace(frame=types.SimpleNamespace(
-    compress=functools.partial(lz4.frame.compress, compression_level=LZ4_LEVEL)))
+# zstd at level 1: the joint-state stream 3:1, the torque profiles 1.3:1. Against lz4 at
+# its fastest (level -3), files a third smaller for 7 % more CPU, spent by the recorder
+# process at a low priority (recording in the optimiser's own process, lz4 cost less
+# time of the loop). Every MCAP reader takes both. mcap's writer compresses with
+# zstandard.compress(data), level 3, and has no setting for the level: its module's
+# zstandard gets a compress of level 1 (two-thirds of the CPU, 10 % larger).
+COMPRESSION = CompressionType.ZSTD
+ZSTD_LEVEL = 1
+mcap.writer.zstandard = types.SimpleNamespace(
+    compress=functools.partial(zstandard.compress, level=ZSTD_LEVEL))
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)    # libyaml's: 10x faster
 QUEUE_LIMIT = 4000  # messages (profiles: 10-25 kB each) queued for the writer, at most
+
+
+def create_recording(path: str, keep: bool = False):
+    """Create the empty file ``path`` (and its folder); it must not exist. The file
+    open for writing if ``keep``. Raises RecordingError."""
+    try:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        f = open(path, 'xb')
+    except OSError as e:
+        raise RecordingError(f'cannot record to {path}: {e}') from e
+    if not keep:
+        f.close()
+    return f
 
 
 class RunRecorder:
     """Records messages of one run; use as a context manager or call :meth:`close`."""
 
-    def __init__(self, path: str, run_metadata: dict, chunk_size: int = CHUNK_SIZE) -> None:
+    def __init__(self, path: str, run_metadata: dict, chunk_size: int = CHUNK_SIZE,
+                 threaded: bool = True, created: bool = False) -> None:
+        """``threaded``: written by a thread of the recorder's (the caller does not wait
+        for compression and file writes); else by the caller's record calls (a process
+        that only records). ``created``: ``path`` is the empty file
+        :func:`create_recording` made, else it must not exist."""
         self.path = path
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         try:
-            self._file = open(path, 'xb')
+            self._file = open(path, 'r+b') if created else create_recording(path, keep=True)
         except OSError as e:
             raise RecordingError(f'cannot record to {path}: {e}') from e
         self._writer = Writer(self._file, chunk_size=chunk_size,
@@ -70,8 +90,7 @@ class RunRecorder:
         self._writer.start(profile='ros2', library=f'dimopt_ros {__version__}')
         self._lock = threading.Lock()        # the writer and its tables
         self._closing = threading.Lock()
-        # bounded: a writer that falls behind slows the loop down instead of filling memory
-        self._queue: queue.Queue = queue.Queue(maxsize=QUEUE_LIMIT)
+        self._inbox = _Inbox(QUEUE_LIMIT)
         self._error: Optional[Exception] = None
         self._schemas: dict = {}
         self._channels: dict = {}      # topic -> (channel id, type name, qos yaml, hash)
@@ -80,19 +99,23 @@ class RunRecorder:
         self.closed = False
         self.started_ns = time.time_ns()
         self._writer.add_metadata('dimopt.run', _strings(run_metadata))
+        self._held = None          # a stream item gathering the next profiles' streams
         self._thread = threading.Thread(target=self._write_loop, daemon=True,
-                                        name='recorder')
-        self._thread.start()
+                                        name='recorder') if threaded else None
+        if self._thread is not None:
+            self._thread.start()
 
-    def _channel(self, topic: str, msg_class, qos: QoSProfile) -> int:
+    def _channel(self, topic: str, msg_class, qos) -> int:
+        """The channel of ``topic``: ``msg_class`` a message class or its type name
+        (``pkg/msg/Type``), ``qos`` a QoSProfile or its ``offered_qos_profiles`` text."""
         if topic in self._channels:
             return self._channels[topic][0]
-        name = ros_type_name(msg_class)
+        name = msg_class if isinstance(msg_class, str) else ros_type_name(msg_class)
         if name not in self._schemas:
             self._schemas[name] = self._writer.register_schema(
                 name=name, encoding='ros2msg',
                 data=message_definition(name).encode('utf-8'))
-        offered, digest = qos_yaml(qos), type_hash(name)
+        offered, digest = qos if isinstance(qos, str) else qos_yaml(qos), type_hash(name)
         cid = self._writer.register_channel(
             topic=topic, message_encoding='cdr', schema_id=self._schemas[name],
             metadata={'offered_qos_profiles': offered, 'topic_type_hash': digest})
@@ -111,42 +134,71 @@ class RunRecorder:
         the writer thread writes them (so the loop does not wait for compression)."""
         if self.closed:
             return
-        self._queue.put((topic, msg_class, data, qos,
-                         time.time_ns() if stamp_ns is None else stamp_ns))
+        self._put((topic, msg_class, data, qos,
+                   time.time_ns() if stamp_ns is None else stamp_ns))
+
+    def _put(self, item) -> None:
+        if self._thread is not None:
+            self._inbox.put(item)
+        else:
+            self._consume([item])
 
     def record_stream(self, topic: str, msg_class, profile, qos: QoSProfile,
                       stamp_ns: Optional[int] = None) -> None:
-        """Queue the joint-state stream of ``profile`` (one ``msg_class`` message per
-        sample, :func:`~dimopt_ros.conversions.joint_state_rows`) on ``topic``; the
-        writer thread builds and writes all of them at once."""
+        """Queue the joint-state stream of ``profile`` (a TorqueProfile, ProfileData or
+        its CDR bytes; one ``msg_class`` message per sample,
+        :func:`~dimopt_ros.conversions.joint_state_rows`) on ``topic``; the writer
+        thread builds and writes all of them at once."""
         if self.closed:
             return
+        if isinstance(profile, (bytes, bytearray, memoryview)):
+            from ..conversions import profile_from_cdr
+            profile = profile_from_cdr(bytes(profile))
         now = time.time_ns() if stamp_ns is None else stamp_ns
-        self._queue.put((topic, msg_class, _Stream(profile, now), qos, now))
+        self._put((topic, msg_class, _Stream(profile, now), qos, now))
 
     def _write_loop(self) -> None:
-        """The writer thread: writes what is queued, in order, until the sentinel. (It
-        keeps the loop's CPU priority: at a lower one, nice 10, the loop ran faster on a
-        busy machine, but the writer starved, and a SIGKILL then found nothing on disk.)"""
+        """The writer thread: writes what is queued, in order, until the sentinel; the
+        joint-state streams of consecutive profiles are held back and written as one
+        block of up to ``_Stream.LIMIT`` profiles (one call builds the rows of all of
+        them), or when nothing came for ``HOLD`` seconds. (It keeps the loop's CPU
+        priority: at a lower one, nice 10, the loop ran faster on a busy machine, but the
+        writer starved, and a SIGKILL then found nothing on disk.)"""
+        heard = time.perf_counter()
         while True:
-            items = [self._queue.get()]
-            while len(items) < 256:          # what is already waiting, in one go
-                try:
-                    items.append(self._queue.get_nowait())
-                except queue.Empty:
-                    break
-            for item in _merged(items):
-                if item is None:
-                    return
-                with self._lock:
-                    if self._error is None:
-                        try:
-                            self._write(*item)
-                        except Exception as e:      # noqa: BLE001 - reported by close()
-                            self._error = e
-                time.sleep(0)   # hand the GIL over: the loop's threads wait for it
+            items = self._inbox.take()
+            if items:
+                heard = time.perf_counter()
+            elif self._held is None or time.perf_counter() - heard < self.HOLD:
+                continue
+            if not self._consume(items):
+                return
+
+    def _consume(self, items: list) -> bool:
+        """Write ``items`` (streams gathered); False once the sentinel is written."""
+        ready, self._held = _gathered(items, self._held)
+        worked = time.perf_counter()
+        for item in ready:
+            if item is None:
+                return False
             with self._lock:
-                self._file.flush()     # a completed chunk goes to the kernel at once
+                if self._error is None:
+                    try:
+                        self._write(*item)
+                    except Exception as e:      # noqa: BLE001 - reported by close()
+                        self._error = e
+            if self._thread is not None and time.perf_counter() - worked > self.YIELD:
+                time.sleep(0)       # hand the GIL over: the loop's threads wait for it
+                worked = time.perf_counter()
+        with self._lock:
+            self._file.flush()     # a completed chunk goes to the kernel at once
+        return True
+
+    HOLD = 0.2      # [s] longest a stream waits for the next profile's to join its block
+    # [s] longest the writer keeps the GIL from the loop's threads, as far as it can tell:
+    # it gives it up between items once it has worked this long (a give-up costs 25 us
+    # of CPU when the loop wants the GIL too, half the cost of recording if per item)
+    YIELD = 0.0005
 
     def _write(self, topic: str, msg_class, data, qos: QoSProfile, now: int) -> None:
         cid = self._channel(topic, msg_class, qos)
@@ -159,9 +211,20 @@ class RunRecorder:
         self._write_message(cid, max(now, self._last.get(cid, -1) + 1), data)
 
     def _write_message(self, cid: int, now: int, data: bytes) -> None:
+        """One message at log time ``now`` [ns]: its record written into the open chunk
+        as ``Writer.add_message`` writes it, with a tenth of its Python calls."""
+        chunk = self._chunk_builder()
+        if chunk is None:      # another mcap: its own way
+            self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
+                                     data=data, sequence=self._counts[cid])
+        else:
+            base = chunk.record_writer.count
+            chunk.record_writer.write(_MESSAGE_RECORD.pack(0x05, 22 + len(data), cid,
+                                                           self._counts[cid], now, now))
+            chunk.record_writer.write(data)
+            self._added(chunk, cid, now, now, 1).records.append((now, base))
+            self._writer._Writer__maybe_finalize_chunk()
         self._last[cid] = now               # log times monotonic per channel
-        self._writer.add_message(channel_id=cid, log_time=now, publish_time=now,
-                                 data=data, sequence=self._counts[cid])
         self._counts[cid] += 1
 
     def _write_rows(self, cid: int, records: np.ndarray, times: np.ndarray) -> None:
@@ -171,10 +234,8 @@ class RunRecorder:
         the open chunk (a Python call per message costs more than the rest of the loop:
         100 samples per evaluation)."""
         k, length = records.shape[0], records.shape[1] - 31
-        start = int(times[0]) if k else 0
-        chunk = getattr(self._writer, '_Writer__chunk_builder', None)
-        stats = getattr(self._writer, '_Writer__statistics', None)
-        if chunk is None or stats is None or k == 0:     # another mcap: one by one
+        chunk = self._chunk_builder()
+        if chunk is None or k == 0:     # another mcap: one by one
             for i in range(k):
                 self._write_message(cid, int(times[i]), records[i, 31:].tobytes())
             return
@@ -185,25 +246,42 @@ class RunRecorder:
         header['sequence'] = self._counts[cid] + np.arange(k)
         header['log_time'] = times
         header['publish_time'] = times
-        base = chunk.record_writer.count
-        if chunk.num_messages == 0:
-            chunk.message_start_time = start
-        chunk.message_start_time = min(chunk.message_start_time, start)
-        chunk.message_end_time = max(chunk.message_end_time, int(times[-1]))
-        index = chunk.message_indices.setdefault(cid, _BlockIndex(channel_id=cid,
-                                                                  records=[]))
-        index.records.extend(zip(times.tolist(),
-                                 range(base, base + k * (31 + length), 31 + length)))
-        chunk.num_messages += k
+        entries = np.empty((k, 2), dtype='<u8')
+        entries[:, 0] = times
+        entries[:, 1] = chunk.record_writer.count + (31 + length) * np.arange(k)
         chunk.record_writer.write(records.tobytes())
-        stats.message_start_time = start if stats.message_count == 0 else min(
-            start, stats.message_start_time)
-        stats.message_end_time = max(int(times[-1]), stats.message_end_time)
-        stats.channel_message_counts[cid] += k
-        stats.message_count += k
+        self._added(chunk, cid, int(times[0]), int(times[-1]), k).blocks.append(entries)
         self._last[cid] = int(times[-1])
         self._counts[cid] += k
         self._writer._Writer__maybe_finalize_chunk()
+
+    def _chunk_builder(self):
+        """mcap 1.6's open chunk, or None if this mcap has none where 1.6 has it."""
+        writer = self._writer
+        if getattr(writer, '_Writer__statistics', None) is None:
+            return None
+        return getattr(writer, '_Writer__chunk_builder', None)
+
+    def _added(self, chunk, cid: int, first: int, last: int, k: int) -> '_BlockIndex':
+        """Count ``k`` messages of channel ``cid`` at log times ``first``..``last`` [ns]
+        just written into ``chunk``, in the chunk's times and the file's statistics;
+        the chunk's message index of the channel, for the caller to add their entries
+        to before the chunk may be finished."""
+        if chunk.num_messages == 0:
+            chunk.message_start_time = first
+        chunk.message_start_time = min(chunk.message_start_time, first)
+        chunk.message_end_time = max(chunk.message_end_time, last)
+        chunk.num_messages += k
+        stats = self._writer._Writer__statistics
+        stats.message_start_time = first if stats.message_count == 0 else min(
+            first, stats.message_start_time)
+        stats.message_end_time = max(last, stats.message_end_time)
+        stats.channel_message_counts[cid] += k
+        stats.message_count += k
+        index = chunk.message_indices.get(cid)
+        if not isinstance(index, _BlockIndex):
+            index = chunk.message_indices[cid] = _BlockIndex.of(index, cid)
+        return index
 
     @property
     def counts(self) -> dict:
@@ -218,8 +296,9 @@ class RunRecorder:
             if self.closed:
                 return
             self.closed = True
-            self._queue.put(None)
-            self._thread.join()
+            self._put(None)
+            if self._thread is not None:
+                self._thread.join()
             with self._lock:
                 try:
                     ended = time.time_ns()
@@ -258,7 +337,7 @@ class RunRecorder:
             'relative_file_paths': [os.path.basename(self.path)],
             'files': [], 'custom_data': {}, 'ros_distro': 'jazzy'}}
         _ = ended
-        return yaml.safe_dump(info, sort_keys=False)
+        return yaml.dump(info, Dumper=_YAML_DUMPER, sort_keys=False)
 
     def __enter__(self) -> 'RunRecorder':
         return self
@@ -277,15 +356,69 @@ def _message_header(length: int) -> np.dtype:
                      'offsets': [0, 1, 9, 11, 15, 23], 'itemsize': 31 + length})
 
 
+class _Inbox:
+    """The items for the writer thread, in order. Putting one is an append, without a
+    lock or a wake-up: the writer takes all that wait every ``PERIOD`` seconds (woken
+    for each message, it took the GIL from the loop 700 times a run: 5-10 % of the
+    loop's time). At most ``limit`` wait: a writer that falls behind slows the loop
+    down instead of filling memory. The sentinel (None) wakes the writer at once."""
+
+    PERIOD = 0.005      # [s]
+
+    def __init__(self, limit: int) -> None:
+        self._items: collections.deque = collections.deque()
+        self._limit = limit
+        self._taken = threading.Event()
+        self._ended = threading.Event()
+
+    def put(self, item) -> None:
+        while len(self._items) >= self._limit:
+            self._taken.clear()
+            self._taken.wait(self.PERIOD)
+        self._items.append(item)
+        if item is None:
+            self._ended.set()
+
+    def take(self) -> list:
+        """All items waiting, after a wait of up to ``PERIOD`` seconds if none did."""
+        if not self._items:
+            self._ended.wait(self.PERIOD)
+        items, pop = self._items, self._items.popleft
+        out = [pop() for _ in range(len(items))]
+        self._taken.set()
+        return out
+
+
+# an MCAP Message record's header: opcode, record length, channel id, sequence, log time
+# and publish time
+_MESSAGE_RECORD = struct.Struct('<BQHIQQ')
+
+
 class _BlockIndex(MessageIndex):
-    """A message index written as one block of bytes (mcap writes an entry with two
-    Python calls: 40 ms a run for the joint-state stream)."""
+    """A chunk's message index of one channel: entries (log time, offset) one by one in
+    ``records`` and as K x 2 arrays in ``blocks``, written as one block of bytes in log
+    time order (mcap writes an entry with two Python calls: 40 ms a run for the
+    joint-state stream)."""
+
+    blocks: list
+
+    @classmethod
+    def of(cls, index: Optional[MessageIndex], channel_id: int) -> '_BlockIndex':
+        """A block index with the entries of ``index`` (None: no entries yet)."""
+        out = cls(channel_id=channel_id, records=list(index.records) if index else [])
+        out.blocks = []
+        return out
 
     def write(self, stream) -> None:
+        parts = self.blocks + ([np.array(self.records, dtype='<u8').reshape(-1, 2)]
+                               if self.records else [])
+        table = np.concatenate(parts) if parts else np.zeros((0, 2), dtype='<u8')
+        if len(parts) > 1:
+            table = table[np.lexsort((table[:, 1], table[:, 0]))]   # by time, then offset
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        stream.write(np.array(self.records, dtype='<u8').reshape(-1).tobytes())
+        stream.write4(table.shape[0] * 16)
+        stream.write(table.tobytes())
         stream.finish_record()
 
 
@@ -299,10 +432,14 @@ class _Stream:
 
     LIMIT = 16      # profiles per block: about one chunk of rows
 
+    @property
+    def full(self) -> bool:
+        return len(self.profiles) >= self.LIMIT
+
     def take(self, other: '_Stream') -> bool:
         """Append ``other`` if its rows have the same layout and this block is not full;
         whether it did."""
-        if other.frame != self.frame or len(self.profiles) >= self.LIMIT:
+        if other.frame != self.frame or self.full:
             return False
         self.profiles += other.profiles
         self.nows += other.nows
@@ -324,16 +461,28 @@ class _Stream:
         return np.concatenate(out) if out else np.zeros(0, dtype=np.uint64)
 
 
-def _merged(items: list) -> list:
-    """``items`` with each run of stream items of one topic and layout made one item."""
+def _gathered(items: list, held: Optional[tuple]) -> tuple:
+    """``items`` to write now, in order, and the stream item still held: each stream item
+    joins the one held (of its topic and layout, until it is full) and others pass it,
+    so the streams of interleaved profiles become one block. Nothing new (no items), or
+    the sentinel (None), lets the held item go."""
     out: list = []
     for item in items:
-        if (item is not None and out and out[-1] is not None
-                and isinstance(item[2], _Stream) and isinstance(out[-1][2], _Stream)
-                and item[0] == out[-1][0] and out[-1][2].take(item[2])):
+        if item is not None and isinstance(item[2], _Stream):
+            if held is not None and held[0] == item[0] and held[2].take(item[2]):
+                continue
+            if held is not None:
+                out.append(held)
+            held = item
             continue
+        if item is None and held is not None:
+            out.append(held)
+            held = None
         out.append(item)
-    return out
+    if held is not None and (not items or held[2].full):
+        out.append(held)
+        held = None
+    return out, held
 
 
 def _strings(d: dict) -> dict:

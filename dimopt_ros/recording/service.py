@@ -1,0 +1,363 @@
+"""The recorder process: the optimiser node's runs written to MCAP by a process of its own.
+
+In the node, a run's recorder (:class:`RemoteRecorder`, the interface of
+:class:`~dimopt_ros.recording.writer.RunRecorder`) queues each message's bytes for a
+thread that writes them to a pipe every few milliseconds (one ``writev`` call); this
+process (``python -m dimopt_ros.recording.service``, at a lower CPU priority) reads the
+pipe and records with a ``RunRecorder``. Written by a thread of the optimiser, the
+recording took 15-30 % of the loop's run time with the joint-state stream: building,
+compressing and writing 6 MB a run took the GIL from the loop's threads, and a share of
+the two cores at the loop's priority.
+
+Frames on the pipe: a header (:data:`FRAME`: kind, recorder id, channel id, the channel
+whose last message is this frame's profile (streams), stamp [ns], payload length) and
+the payload. Only closing a recording is answered, on the process's stdout
+(``{"recorder": id, "error": null or text}``, a JSON line): errors of opening or writing
+are reported then.
+
+If the node ends without closing its recordings, even by SIGKILL, the process reads the
+pipe to its end and finishes every open file (outcome ``interrupted``): only the last
+few milliseconds of messages, still in the node's queue, are lost. The process ignores
+SIGINT and SIGTERM (a Ctrl-C in a terminal reaches the whole process group): it ends
+when the node closes the pipe.
+"""
+from __future__ import annotations
+
+import collections
+import fcntl
+import itertools
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from typing import Optional
+
+from rclpy.serialization import serialize_message
+
+from .errors import RecordingError
+from .qos import qos_yaml
+from .schema import ros_type_name
+from .writer import CHUNK_SIZE, create_recording
+
+# kind, recorder id, channel id, channel of the stream's profile, stamp [ns], length
+FRAME = struct.Struct('<BHHHQI')
+OPEN, CHANNEL, MESSAGE, STREAM, CLOSE = range(1, 6)
+PIPE_SIZE = 1 << 20     # bytes of the pipe's kernel buffer (Linux's default limit)
+NICE = 10      # the process's niceness: the loop's processes come first
+
+
+class RecorderProcess:
+    """The recorder process and the pipe to it; :meth:`open` gives a run's recorder.
+    Thread-safe. Started at once if ``start`` (``python -m`` takes a second or so to
+    import), else by the first :meth:`open`; if it died, the next :meth:`open` starts
+    another."""
+
+    def __init__(self, start: bool = True) -> None:
+        self._lock = threading.Lock()          # starting, stopping
+        self._ids = itertools.count(1)
+        self._pipe: Optional[_Pipe] = _Pipe() if start else None
+        self._closed = False
+
+    @property
+    def pid(self) -> Optional[int]:
+        return self._pipe.proc.pid if self._pipe is not None else None
+
+    def open(self, path: str, run_metadata: dict,
+             chunk_size: int = CHUNK_SIZE) -> 'RemoteRecorder':
+        """A recorder writing ``path`` (created here: RecordingError at once if it
+        cannot be; the process's own errors come with :meth:`RemoteRecorder.close`)."""
+        with self._lock:
+            if self._closed:
+                raise RecordingError(f'cannot record to {path}: the recorder is closed')
+            if self._pipe is None or not self._pipe.alive():
+                if self._pipe is not None:
+                    self._pipe.close()
+                self._pipe = _Pipe()
+            pipe = self._pipe
+        create_recording(path)
+        rid = next(self._ids) % 65536 or next(self._ids)
+        pipe.send(OPEN, rid, 0, 0, 0, json.dumps(
+            {'path': path, 'metadata': run_metadata, 'chunk_size': chunk_size},
+            default=str).encode('utf-8'))
+        return RemoteRecorder(pipe, rid, path)
+
+    def close(self) -> None:
+        """Write what is queued, close the pipe and wait for the process to end (it
+        finishes any recording still open). Safe to call more than once."""
+        with self._lock:
+            self._closed = True
+            pipe, self._pipe = self._pipe, None
+        if pipe is not None:
+            pipe.close()
+
+
+class _Pipe:
+    """One recorder process: the queue of frames for it, the thread that writes them to
+    its stdin, the thread that reads its replies. Only the pipe thread writes the pipe."""
+
+    PERIOD = 0.005          # [s] between the writes of the queue to the pipe
+    LIMIT = 8000            # frames queued at most (profiles: 10-25 kB): then senders wait
+    REPLY_TIMEOUT = 120.0   # [s] to finish a recording (the process may lag behind)
+
+    def __init__(self) -> None:
+        self.proc = subprocess.Popen([sys.executable, '-m', __name__],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     close_fds=True)
+        try:
+            fcntl.fcntl(self.proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_SIZE)
+        except (AttributeError, OSError):
+            pass          # another kernel: its default size
+        self._queue: collections.deque = collections.deque()    # header, payload, ...
+        self._wake, self._drained = threading.Event(), threading.Event()
+        self._answered = threading.Condition()
+        self._replies: dict = {}
+        self.dead = self._closing = self._idle = False
+        self._writer = threading.Thread(target=self._write_loop, daemon=True,
+                                        name='recorder pipe')
+        self._writer.start()
+        threading.Thread(target=self._read_replies, daemon=True,
+                         name='recorder replies').start()
+
+    def alive(self) -> bool:
+        return not self.dead and self.proc.poll() is None
+
+    def send(self, kind: int, rid: int, cid: int, ref: int, stamp: int,
+             payload: bytes = b'', urgent: bool = False) -> bool:
+        """Queue a frame for the pipe (the payload is not copied); False if the process
+        is gone. Appending to a deque needs no lock."""
+        queue = self._queue
+        while len(queue) > 2 * self.LIMIT and not (self.dead or self._closing):
+            self._drained.clear()
+            self._drained.wait(self.PERIOD)          # the process falls behind: wait
+        if self.dead or self._closing:
+            return False
+        queue.append(FRAME.pack(kind, rid, cid, ref, stamp, len(payload)))
+        queue.append(payload)
+        if urgent or self._idle:
+            self._idle = False
+            self._wake.set()
+        return True
+
+    def _write_loop(self) -> None:
+        """Writes the queue to the pipe every PERIOD while messages come (a write per
+        message would wake this thread, and take the GIL, 700 times a run); when none
+        came, it sleeps until one does."""
+        fd, queue = self.proc.stdin.fileno(), self._queue
+        while not self.dead:
+            self._wake.wait(None if self._idle else self.PERIOD)
+            self._wake.clear()
+            closing = self._closing
+            parts = [queue.popleft() for _ in range(len(queue))]
+            self._idle = not parts and not closing and not queue  # a sender may be in
+            self._drained.set()
+            try:
+                _write_all(fd, parts)
+            except OSError:          # the process died
+                self.dead = True
+            if closing and not queue:
+                break
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+
+    def _read_replies(self) -> None:
+        for line in self.proc.stdout:
+            try:
+                reply = json.loads(line)
+            except ValueError:
+                continue
+            with self._answered:
+                self._replies[reply['recorder']] = reply.get('error')
+                self._answered.notify_all()
+        self.dead = True
+        self._wake.set()               # the pipe thread ends too
+        with self._answered:
+            self._replies[None] = f'the recorder process ended (exit {self.proc.wait()})'
+            self._answered.notify_all()
+
+    def reply(self, rid: int, what: str) -> None:
+        """Wait for the answer to closing recorder ``rid``; RecordingError if it is an
+        error, or none comes."""
+        replies = self._replies
+        with self._answered:
+            self._answered.wait_for(lambda: rid in replies or None in replies,
+                                    self.REPLY_TIMEOUT)
+            if rid in replies:
+                error = replies.pop(rid)        # the process's own words, or None
+            else:
+                error = f'{what}: ' + replies.get(None, f'no answer in '
+                                                        f'{self.REPLY_TIMEOUT:g} s')
+        if error is not None:
+            raise RecordingError(error)
+
+    def close(self) -> None:
+        self._closing = True
+        self._wake.set()
+        self._writer.join(timeout=self.REPLY_TIMEOUT)
+        try:
+            self.proc.wait(timeout=self.REPLY_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def _write_all(fd: int, parts: list) -> None:
+    """``parts`` (bytes) to ``fd``, in order, 512 at a time (IOV_MAX is 1024)."""
+    for k in range(0, len(parts), 512):
+        batch = [memoryview(p) for p in parts[k:k + 512] if len(p)]
+        while batch:
+            n = os.writev(fd, batch)
+            while batch and n >= len(batch[0]):
+                n -= len(batch[0])
+                batch.pop(0)
+            if batch and n:
+                batch[0] = batch[0][n:]
+
+
+class RemoteRecorder:
+    """A run's recording through the recorder process: RunRecorder's interface. Sending
+    never raises (the loop goes on); :meth:`close` says if the recording failed."""
+
+    def __init__(self, process: '_Pipe', rid: int, path: str) -> None:
+        self.path, self.closed = path, False
+        self._process, self._rid = process, rid
+        self._lock = threading.Lock()
+        self._channels: dict = {}       # topic -> channel id
+        self._last: dict = {}           # channel id -> the last message's bytes sent
+        self._lost = False
+
+    def _channel(self, topic: str, msg_class, qos) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            with self._lock:      # its frame goes before any of its messages
+                cid = self._channels.get(topic)
+                if cid is None:
+                    cid = len(self._channels) + 1
+                    self._sent(self._process.send(CHANNEL, self._rid, cid, 0, 0, json.dumps(
+                        {'topic': topic, 'type': ros_type_name(msg_class),
+                         'qos': qos_yaml(qos)}).encode('utf-8')))
+                    self._channels[topic] = cid
+        return cid
+
+    def _sent(self, ok: bool) -> None:
+        self._lost = self._lost or not ok
+
+    def record(self, topic: str, msg, qos, stamp_ns: Optional[int] = None) -> None:
+        self.record_raw(topic, type(msg), serialize_message(msg), qos, stamp_ns)
+
+    def record_raw(self, topic: str, msg_class, data: bytes, qos,
+                   stamp_ns: Optional[int] = None) -> None:
+        if not self.closed:
+            cid = self._channel(topic, msg_class, qos)
+            self._last[cid] = data
+            self._sent(self._process.send(MESSAGE, self._rid, cid, 0, time.time_ns()
+                                          if stamp_ns is None else stamp_ns, data))
+
+    def record_stream(self, topic: str, msg_class, profile: bytes, qos,
+                      stamp_ns: Optional[int] = None) -> None:
+        """The joint-state stream of a profile, given as its CDR bytes: if those are the
+        last message recorded on a channel, the process takes them from there."""
+        if self.closed:
+            return
+        cid = self._channel(topic, msg_class, qos)
+        ref = next((c for c, d in self._last.items() if d is profile), 0)
+        self._sent(self._process.send(STREAM, self._rid, cid, ref, time.time_ns()
+                                      if stamp_ns is None else stamp_ns,
+                                      b'' if ref else bytes(profile)))
+
+    def close(self, outcome: Optional[dict] = None) -> None:
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+        sent = self._process.send(CLOSE, self._rid, 0, 0, 0, json.dumps(
+            outcome or {'outcome': 'unknown'}, default=str).encode('utf-8'), urgent=True)
+        if not sent or self._lost:
+            raise RecordingError(f'recording to {self.path} failed: the recorder process '
+                                 'ended during the run')
+        self._process.reply(self._rid, f'recording to {self.path}')
+
+    def __enter__(self) -> 'RemoteRecorder':
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close({'outcome': 'failed' if exc_type else 'finished'})
+
+
+def serve(stream, answer) -> None:
+    """The process's loop: frames from ``stream`` until its end; ``answer(dict)`` replies
+    to each close. At the end, every recording still open is finished as interrupted."""
+    from ..core.errors import DimoptError
+    from .writer import RunRecorder
+    recorders: dict = {}
+    channels: dict = {}     # (recorder, channel) -> (topic, type name, qos text)
+    last: dict = {}         # (recorder, channel) -> its last message's bytes
+    errors: dict = {}
+    while True:
+        head = stream.read(FRAME.size)
+        if len(head) < FRAME.size:
+            break
+        kind, rid, cid, ref, stamp, length = FRAME.unpack(head)
+        payload = stream.read(length)
+        if len(payload) < length:
+            break
+        try:
+            if kind == OPEN:
+                spec = json.loads(payload)
+                recorders[rid] = RunRecorder(spec['path'], spec['metadata'],
+                                             spec['chunk_size'], threaded=False,
+                                             created=True)
+            elif kind == CHANNEL:
+                spec = json.loads(payload)
+                channels[rid, cid] = (spec['topic'], spec['type'], spec['qos'])
+            elif kind == MESSAGE and rid in recorders:
+                topic, name, qos = channels[rid, cid]
+                recorders[rid].record_raw(topic, name, payload, qos, stamp)
+                last[rid, cid] = payload
+            elif kind == STREAM and rid in recorders:
+                topic, name, qos = channels[rid, cid]
+                recorders[rid].record_stream(topic, name, last[rid, ref] if ref else payload,
+                                             qos, stamp)
+            elif kind == CLOSE:
+                rec = recorders.pop(rid, None)
+                error = errors.pop(rid, None)
+                try:
+                    if rec is not None:
+                        rec.close(json.loads(payload))
+                except DimoptError as e:
+                    error = error or str(e)
+                for key in [k for k in last if k[0] == rid]:
+                    del last[key]
+                answer({'recorder': rid, 'error': error})
+        except (DimoptError, KeyError, ValueError) as e:     # a bad frame: that run's
+            errors.setdefault(rid, f'recording failed: {type(e).__name__}: {e}')
+    for rec in recorders.values():
+        try:
+            rec.close({'outcome': 'interrupted',
+                       'message': 'the optimiser ended before the run did'})
+        except DimoptError as e:
+            print(f'recorder: {e}', file=sys.stderr)
+
+
+def main() -> int:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # the node ends it: end of the pipe
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from .. import conversions  # noqa: F401 - imported now, not while a run comes in
+    from . import writer  # noqa: F401
+    os.nice(NICE)         # once started: the imports (a second of CPU) at the node's priority
+    replies = os.fdopen(os.dup(sys.stdout.fileno()), 'w', buffering=1)
+    sys.stdout = sys.stderr          # nothing else may write to the replies
+
+    def answer(reply: dict) -> None:
+        replies.write(json.dumps(reply) + '\n')
+    serve(sys.stdin.buffer, answer)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
