@@ -64,14 +64,15 @@ class Handshake:
         return True
 
     def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
-             can_ping: Callable[[], bool], publish: Callable) -> None:
-        """Ping until every node of ``nodes()`` answered, or ``timeout`` [s]."""
+             can_ping: Callable[[], bool], publish: Callable) -> Optional[list]:
+        """Ping until every node of ``nodes()`` answered, or ``timeout`` [s]; the nodes
+        that answered (None if not all did)."""
         deadline = time.monotonic() + timeout
         self.run_id, self.answers = f'{run_id}#ping', set()
         while time.monotonic() < deadline:
             seen = nodes()
             if seen and set(seen) <= self.answers:
-                return
+                return seen
             if seen and can_ping():
                 self.event.clear()
                 for i, name in enumerate(seen):
@@ -79,14 +80,18 @@ class Handshake:
                                             evaluator=name, link_lengths=self.PING,
                                             mass_per_length=1.0, radius=0.1, elbow='up'))
                 self.event.wait(0.1)
+                if set(seen) <= self.answers:   # all answered: no second graph query
+                    return seen
             else:
                 time.sleep(0.05)   # polling the graph; no event exists for discovery
+        return None
 
 
 class GraphEvaluator:
     def __init__(self, run_id: str, path_id: str, material: Material,
                  publish: Callable, evaluators: Callable[[], list],
-                 timeout: float, retries: int) -> None:
+                 timeout: float, retries: int, nodes: Optional[list] = None) -> None:
+        """``nodes``: the dynamics nodes just seen (the handshake's), if known."""
         self.run_id, self.path_id, self.material = run_id, path_id, material
         self._publish = publish                # DesignCandidate -> None
         self._evaluators = evaluators          # () -> names of live dynamics nodes
@@ -98,7 +103,8 @@ class GraphEvaluator:
         self._rr = 0
         self._suspect: set = set()
         self._missing = 0                      # answers the batch in flight still lacks
-        self._seen: Optional[tuple] = None     # (monotonic time, names of dynamics nodes)
+        # (monotonic time, names of the dynamics nodes seen)
+        self._seen: Optional[tuple] = (time.monotonic(), sorted(nodes)) if nodes else None
         self.counts: Counter = Counter()       # answers per dynamics node
         self.ignored: Counter = Counter()      # stale / duplicate / foreign / malformed
         self.cancelled = False

@@ -126,8 +126,9 @@ class RunSession:
         """Until our result came back through DDS (to be recorded), at most ``limit``."""
         self._result_heard.wait(limit)
 
-    def run(self, path_msg, path_spec, path_raw: bytes) -> None:
-        """The run on ``path_msg`` (recorded once, as the bytes ``path_raw``)."""
+    def run(self, path_msg, path_spec, path_raw: bytes, nodes: Optional[list] = None) -> None:
+        """The run on ``path_msg`` (recorded once, as the bytes ``path_raw``), served by
+        the dynamics nodes ``nodes`` (the handshake's; None: looked up)."""
         s, result, problem, message = self.settings, None, None, ''
         try:
             material = Material(**{k: s[k] for k in MATERIAL})
@@ -141,7 +142,7 @@ class RunSession:
             self.evaluator = GraphEvaluator(
                 self.run_id, path_msg.path_id, material,
                 lambda m: self._send('candidates', m),
-                self.evaluators, self.timeout, self.retries)
+                self.evaluators, self.timeout, self.retries, nodes)
             problem = Problem(path, material, search, self.evaluator,
                               lambda pr: self._status('running', pr))
             self.log.info(f'run {self.run_id}: {search.method} on path {path_msg.path_id}')

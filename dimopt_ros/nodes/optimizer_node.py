@@ -127,13 +127,13 @@ class OptimizerNode(Node):
         while wanted() is None and time.monotonic() < deadline:
             time.sleep(0.05)      # polling for the path this run asks for
         t0 = time.monotonic()
-        self._handshake.wait(
+        nodes = self._handshake.wait(
             run_id, p('timeout').value, self._evaluators,
             lambda: all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')),
             self._pubs['candidates'].publish)
         self.get_logger().debug(f'run {run_id}: graph ready after {time.monotonic() - t0:.3f} s')
         path = wanted() or (None, b'')
-        session.run(path[0], TOPICS['path'], path[1])
+        session.run(path[0], TOPICS['path'], path[1], nodes)
         self.session = None
         self.get_logger().info(f'messages taken so far: {dict(self.received)}')
 
