@@ -334,7 +334,7 @@ def serve(stream, answer) -> None:
                 for key in [k for k in last if k[0] == rid]:
                     del last[key]
                 answer({'recorder': rid, 'error': error})
-        except (DimoptError, KeyError, ValueError) as e:     # a bad frame: that run's
+        except Exception as e:     # noqa: BLE001 - a bad frame spoils its run's file only
             errors.setdefault(rid, f'recording failed: {type(e).__name__}: {e}')
     for rec in recorders.values():
         try:

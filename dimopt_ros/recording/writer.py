@@ -44,14 +44,13 @@ from .qos import qos_yaml
 from .schema import message_definition, ros_type_name, type_hash
 
 CHUNK_SIZE = 256 * 1024     # bytes; what a SIGKILL can lose at most, before compression
-# zstd at level 1: the joint-state stream 3:1, the torque profiles 1.3:1. Against lz4 at
-# its fastest (level -3), files a third smaller for 7 % more CPU, spent by the recorder
-# process at a low priority (recording in the optimiser's own process, lz4 cost less
-# time of the loop). Every MCAP reader takes both. mcap's writer compresses with
-# zstandard.compress(data), level 3, and has no setting for the level: its module's
-# zstandard gets a compress of level 1 (two-thirds of the CPU, 10 % larger).
+# zstd at level -3 (its fast levels): for the loop's chunks as fast as lz4 at its fastest
+# (level -3), files a quarter smaller (the joint-state stream 2.8:1, torque profiles
+# 1.3:1); level 1 is 4 % smaller again but takes twice the CPU. Every MCAP reader takes
+# both. mcap's writer compresses with zstandard.compress(data), level 3, and has no
+# setting for the level: its module's zstandard gets a compress of our level.
 COMPRESSION = CompressionType.ZSTD
-ZSTD_LEVEL = 1
+ZSTD_LEVEL = -3
 mcap.writer.zstandard = types.SimpleNamespace(
     compress=functools.partial(zstandard.compress, level=ZSTD_LEVEL))
 _YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)    # libyaml's: 10x faster
@@ -140,6 +139,12 @@ class RunRecorder:
     def _put(self, item) -> None:
         if self._thread is not None:
             self._inbox.put(item)
+        elif item is not None and not isinstance(item[2], _Stream) and self._error is None:
+            try:            # a message passes the held stream: written at once
+                self._write(*item)
+                self._file.flush()     # a completed chunk goes to the kernel at once
+            except Exception as e:      # noqa: BLE001 - reported by close()
+                self._error = e
         else:
             self._consume([item])
 
