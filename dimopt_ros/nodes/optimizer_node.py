@@ -5,8 +5,7 @@ nodes share), collects ``dimopt/torque_profiles``, computes the objective from t
 it received and steps the core's search. Publishes ``dimopt/status`` while running and
 ``dimopt/result`` (latched) at the end. A run starts on start-up (``autostart``) or on a
 ``dimopt/run_request`` message; the path comes from ``dimopt/path``. With ``record`` each
-run is written to ``<bag_dir>/<run id>.mcap`` (every message of the loop) by the node's
-recorder process (``dimopt_ros.recording.service``).
+run is written to ``<bag_dir>/<run id>.mcap`` by the node's recorder process.
 """
 from __future__ import annotations
 
@@ -42,7 +41,6 @@ class OptimizerNode(Node):
         self.ignored: Counter = Counter()
         self.received: Counter = Counter()   # raw messages taken, per topic key
         self._handshake = Handshake()      # pings the dynamics nodes before each run
-        # writes the recordings; it takes a second to start: at once if recording
         self._recorders = RecorderProcess(start=self.get_parameter('record').value)
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
         threading.Thread(target=self._work, daemon=True).start()
