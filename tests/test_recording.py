@@ -642,3 +642,64 @@ def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
         assert len(_file_messages(str(tmp_path / 'next.mcap'))) == 10 * 33
     finally:
         process.close()
+
+
+def test_the_recorder_process_takes_messages_from_several_threads_at_once(tmp_path):
+    """The loop records from three threads (candidates and status, profiles, the result):
+    frames queued at the same time must reach the process whole, each thread's in order."""
+    import sys
+    import threading
+    from dimopt_ros.interfaces import LOOP_TOPICS
+    from dimopt_ros.recording.service import RecorderProcess
+    cls, _, qos = LOOP_TOPICS['candidates']
+    process = RecorderProcess()
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)      # threads take turns all the time
+    try:
+        rec = process.open(str(tmp_path / 'threads.mcap'), {'run_id': 'threads'})
+        go = threading.Barrier(4)
+
+        def send(k: int) -> None:
+            go.wait()
+            for i in range(3000):       # sizes of 0..2 kB: frames of every length
+                rec.record_raw(f'/t{k}', cls, bytes([k]) * (i % 2000) + i.to_bytes(4, 'little'),
+                               qos, 10 ** 15 + i)
+        threads = [threading.Thread(target=send, args=(k,)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        rec.close({'outcome': 'finished'})
+    finally:
+        sys.setswitchinterval(interval)
+        process.close()
+    got = _file_messages(str(tmp_path / 'threads.mcap'))
+    for k in range(4):
+        mine = [(s, data) for topic, s, _, data in got if topic == f'/t{k}']
+        assert [data for _, data in mine] == [bytes([k]) * (i % 2000) + i.to_bytes(4, 'little')
+                                              for i in range(3000)]
+        assert [s for s, _ in mine] == list(range(3000))
+
+
+def test_the_recorder_process_stops_at_a_pipe_out_of_step(tmp_path):
+    """Bytes that cannot be a frame end the process's loop at once (the node then sees the
+    process end, and does not wait for answers): the recording open is finished."""
+    import io
+    import json as _json
+    from dimopt_ros.recording import service
+    path = str(tmp_path / 'cut.mcap')
+    service.create_recording(path)
+    frames = bytearray()
+    for kind, cid, payload in (
+            (service.OPEN, 0, _json.dumps({'path': path, 'metadata': {'run_id': 'cut'},
+                                           'chunk_size': 1024}).encode()),
+            (service.CHANNEL, 1, _json.dumps({'topic': '/x', 'type': 'std_msgs/msg/String',
+                                              'qos': '- depth: 1\n'}).encode()),
+            (service.MESSAGE, 1, b'\x00\x01\x00\x00\x02\x00\x00\x00a\x00')):
+        frames += service.FRAME.pack(kind, 7, cid, 0, 10 ** 15, len(payload)) + payload
+    frames += b'\xee' * 64         # not a frame
+    answers = []
+    assert service.serve(io.BufferedReader(io.BytesIO(bytes(frames))), answers.append) is False
+    assert answers == []
+    bag = read_bag(path)
+    assert bag.run_metadata()['outcome'] == 'interrupted' and len(bag.on('/x')) == 1

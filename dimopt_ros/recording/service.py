@@ -46,6 +46,7 @@ from .writer import CHUNK_SIZE, create_recording
 # kind, recorder id, channel id, channel of the stream's profile, stamp [ns], length
 FRAME = struct.Struct('<BHHHQI')
 OPEN, CHANNEL, MESSAGE, STREAM, CLOSE = range(1, 6)
+MAX_PAYLOAD = 1 << 30     # bytes: a frame's payload is far smaller (a profile: 10-25 kB)
 PIPE_SIZE = 1 << 20     # bytes of the pipe's kernel buffer (Linux's default limit)
 NICE = 10      # the process's niceness: the loop's processes come first
 
@@ -128,15 +129,15 @@ class _Pipe:
     def send(self, kind: int, rid: int, cid: int, ref: int, stamp: int,
              payload: bytes = b'', urgent: bool = False) -> bool:
         """Queue a frame for the pipe (the payload is not copied); False if the process
-        is gone. Appending to a deque needs no lock."""
+        is gone. Appending to a deque needs no lock (one append is atomic)."""
         queue = self._queue
-        while len(queue) > 2 * self.LIMIT and not (self.dead or self._closing):
+        while len(queue) > self.LIMIT and not (self.dead or self._closing):
             self._drained.clear()
             self._drained.wait(self.PERIOD)          # the process falls behind: wait
         if self.dead or self._closing:
             return False
-        queue.append(FRAME.pack(kind, rid, cid, ref, stamp, len(payload)))
-        queue.append(payload)
+        # one append: a frame's two parts must not be split by another thread's frame
+        queue.append((FRAME.pack(kind, rid, cid, ref, stamp, len(payload)), payload))
         if urgent or self._idle:
             self._idle = False
             self._wake.set()
@@ -151,7 +152,7 @@ class _Pipe:
             self._wake.wait(None if self._idle else self.PERIOD)
             self._wake.clear()
             closing = self._closing
-            parts = [queue.popleft() for _ in range(len(queue))]
+            parts = [part for _ in range(len(queue)) for part in queue.popleft()]
             self._idle = not parts and not closing and not queue  # a sender may be in
             self._drained.set()
             try:
@@ -229,7 +230,8 @@ class RemoteRecorder:
         self._lock = threading.Lock()
         self._channels: dict = {}       # topic -> channel id
         self._last: dict = {}           # channel id -> the last message's bytes sent
-        self._lost = False
+        self._lost = False              # a frame that could not be sent
+        self._error: Optional[Exception] = None      # the first message not recorded
 
     def _channel(self, topic: str, msg_class, qos) -> int:
         cid = self._channels.get(topic)
@@ -248,15 +250,24 @@ class RemoteRecorder:
         self._lost = self._lost or not ok
 
     def record(self, topic: str, msg, qos, stamp_ns: Optional[int] = None) -> None:
-        self.record_raw(topic, type(msg), serialize_message(msg), qos, stamp_ns)
+        try:
+            data = serialize_message(msg)
+        except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
+            self._error = self._error or e
+            return
+        self.record_raw(topic, type(msg), data, qos, stamp_ns)
 
     def record_raw(self, topic: str, msg_class, data: bytes, qos,
                    stamp_ns: Optional[int] = None) -> None:
-        if not self.closed:
+        if self.closed:
+            return
+        try:
             cid = self._channel(topic, msg_class, qos)
             self._last[cid] = data
             self._sent(self._process.send(MESSAGE, self._rid, cid, 0, time.time_ns()
                                           if stamp_ns is None else stamp_ns, data))
+        except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
+            self._error = self._error or e
 
     def record_stream(self, topic: str, msg_class, profile: bytes, qos,
                       stamp_ns: Optional[int] = None) -> None:
@@ -264,11 +275,15 @@ class RemoteRecorder:
         last message recorded on a channel, the process takes them from there."""
         if self.closed:
             return
-        cid = self._channel(topic, msg_class, qos)
-        ref = next((c for c, d in self._last.items() if d is profile), 0)
-        self._sent(self._process.send(STREAM, self._rid, cid, ref, time.time_ns()
-                                      if stamp_ns is None else stamp_ns,
-                                      b'' if ref else bytes(profile)))
+        try:
+            cid = self._channel(topic, msg_class, qos)
+            # (a copy: another thread may add a channel meanwhile)
+            ref = next((c for c, d in list(self._last.items()) if d is profile), 0)
+            self._sent(self._process.send(STREAM, self._rid, cid, ref, time.time_ns()
+                                          if stamp_ns is None else stamp_ns,
+                                          b'' if ref else bytes(profile)))
+        except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
+            self._error = self._error or e
 
     def close(self, outcome: Optional[dict] = None) -> None:
         with self._lock:
@@ -281,6 +296,9 @@ class RemoteRecorder:
             raise RecordingError(f'recording to {self.path} failed: the recorder process '
                                  'ended during the run')
         self._process.reply(self._rid, f'recording to {self.path}')
+        if self._error is not None:
+            raise RecordingError(f'recording to {self.path}: a message was not recorded: '
+                                 f'{type(self._error).__name__}: {self._error}')
 
     def __enter__(self) -> 'RemoteRecorder':
         return self
@@ -289,20 +307,28 @@ class RemoteRecorder:
         self.close({'outcome': 'failed' if exc_type else 'finished'})
 
 
-def serve(stream, answer) -> None:
+def serve(stream, answer) -> bool:
     """The process's loop: frames from ``stream`` until its end; ``answer(dict)`` replies
-    to each close. At the end, every recording still open is finished as interrupted."""
+    to each close. At the end, every recording still open is finished as interrupted.
+    False if it ended at a frame that cannot be one (the pipe out of step: the node then
+    sees the process end, instead of waiting for it)."""
     from ..core.errors import DimoptError
     from .writer import RunRecorder
     recorders: dict = {}
     channels: dict = {}     # (recorder, channel) -> (topic, type name, qos text)
     last: dict = {}         # (recorder, channel) -> its last message's bytes
     errors: dict = {}
+    ok = True
     while True:
         head = stream.read(FRAME.size)
         if len(head) < FRAME.size:
             break
         kind, rid, cid, ref, stamp, length = FRAME.unpack(head)
+        if not OPEN <= kind <= CLOSE or length > MAX_PAYLOAD:
+            print(f'recorder: not a frame (kind {kind}, {length} bytes): the pipe is out '
+                  'of step; ending', file=sys.stderr)
+            ok = False
+            break
         payload = stream.read(length)
         if len(payload) < length:
             break
@@ -342,6 +368,7 @@ def serve(stream, answer) -> None:
                        'message': 'the optimiser ended before the run did'})
         except DimoptError as e:
             print(f'recorder: {e}', file=sys.stderr)
+    return ok
 
 
 def main() -> int:
@@ -355,8 +382,7 @@ def main() -> int:
 
     def answer(reply: dict) -> None:
         replies.write(json.dumps(reply) + '\n')
-    serve(sys.stdin.buffer, answer)
-    return 0
+    return 0 if serve(sys.stdin.buffer, answer) else 1
 
 
 if __name__ == '__main__':
