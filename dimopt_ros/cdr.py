@@ -141,3 +141,88 @@ class CdrReader:
 
     def f64_sequence(self, what: str) -> NDArray[np.float64]:
         return self.f64_array(self.u32(what), what)
+
+
+class MarkingReader(CdrReader):
+    """A CdrReader that notes where each primitive it reads lies: ``marks[what] =
+    (start, stop)`` byte offsets (for a sequence: its elements, the count being part of
+    the layout; for a string: its length)."""
+
+    def __init__(self, data: bytes, type_name: str) -> None:
+        super().__init__(data, type_name)
+        self.marks: dict = {}
+
+    def u32(self, what: str) -> int:
+        value = super().u32(what)
+        self.marks[what] = (self.pos - 4, self.pos)
+        return value
+
+    def i32(self, what: str) -> int:
+        value = super().i32(what)
+        self.marks[what] = (self.pos - 4, self.pos)
+        return value
+
+    def f64(self, what: str) -> float:
+        value = super().f64(what)
+        self.marks[what] = (self.pos - 8, self.pos)
+        return value
+
+    def f64_array(self, n: int, what: str) -> NDArray[np.float64]:
+        value = super().f64_array(n, what)
+        self.marks[what] = (self.pos - 8 * n, self.pos)
+        return value
+
+
+class CdrLayout:
+    """Where the value fields of one message lie, from a :class:`MarkingReader` that read
+    all of it. A message of the same size whose bytes outside those fields equal this
+    one's (strings, sequence counts, flags, padding) has every field at the same place,
+    so its values can be read there directly, or for many messages at once."""
+
+    def __init__(self, reader: MarkingReader, values: tuple, message=None) -> None:
+        """``values``: the names of the value fields (as the reader marked them);
+        ``message``: what was read (the type's object), kept as :attr:`message`."""
+        self.data, self.size, self.message = bytes(reader.data), reader.end, message
+        self.at = {v: reader.marks[v] for v in values}      # value field -> (start, stop)
+        fixed, pos = [], 0
+        for start, stop in sorted(self.at.values()):
+            if start > pos:
+                fixed.append((pos, start))
+            pos = max(pos, stop)
+        if pos < self.size:
+            fixed.append((pos, self.size))
+        self.fixed = tuple(fixed)
+
+    def matches(self, data: bytes) -> bool:
+        mine = self.data
+        return len(data) == self.size and all(data[a:b] == mine[a:b] for a, b in self.fixed)
+
+    def rows(self, messages: list) -> NDArray[np.uint8]:
+        """Messages of this layout, one row of bytes each (read-only)."""
+        return np.frombuffer(b''.join(messages), dtype=np.uint8).reshape(
+            len(messages), self.size)
+
+    def column(self, rows: NDArray[np.uint8], field: str) -> NDArray[np.float64]:
+        """Field ``field`` (float64 values) of every row: (rows, values), a view."""
+        start, stop = self.at[field]
+        return rows[:, start:stop].view('<f8') if stop > start else \
+            np.zeros((rows.shape[0], 0))
+
+
+class LayoutCache:
+    """The few layouts last seen of one message type (several senders each have theirs);
+    ``find`` the one that fits a message, or None."""
+
+    def __init__(self, size: int = 8) -> None:
+        self._layouts: tuple = ()
+        self._size = size
+
+    def find(self, data: bytes):
+        for layout in self._layouts:
+            if layout.matches(data):
+                return layout
+        return None
+
+    def add(self, layout: CdrLayout) -> CdrLayout:
+        self._layouts = (layout,) + self._layouts[:self._size - 1]   # one assignment
+        return layout

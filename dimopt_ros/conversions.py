@@ -6,7 +6,9 @@
 from __future__ import annotations
 
 import array
+import functools
 import json
+import struct
 from typing import Iterable, NamedTuple, Optional
 
 import numpy as np
@@ -18,7 +20,8 @@ from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import Path as NavPath
 from rclpy.serialization import deserialize_message
 
-from .cdr import ENCAPSULATION_LE, CdrError, CdrReader, CdrWriter
+from .cdr import (ENCAPSULATION_LE, CdrError, CdrLayout, CdrReader, CdrWriter, LayoutCache,
+                  MarkingReader)
 from .core.errors import InvalidParameterError
 from .core.evaluate import Evaluation, Material
 from .core.search import SearchResult
@@ -157,11 +160,11 @@ def candidate_to_cdr(run_id: str, candidate_id: int, links, material: Material,
                              path_id, evaluator, want_gradient)[0]
 
 
-def candidates_to_cdr(run_id: str, candidate_ids, links, material: Material,
-                      path_id: str = '', evaluator: str = '',
-                      want_gradient: bool = False) -> list[bytes]:
-    """:func:`candidate_to_cdr` of designs ``links`` (D x 3) with ids ``candidate_ids``:
-    one template, the ids and links filled for all at once."""
+@functools.lru_cache(maxsize=64)
+def _candidate_template(run_id: str, material: Material, path_id: str, evaluator: str,
+                        want_gradient: bool) -> tuple[bytes, int, int]:
+    """A DesignCandidate's CDR bytes with id 0 and zero links; the offsets of the id and
+    the links. One per run, path, material and evaluator: made once, filled per design."""
     w = CdrWriter()
     _header(w)
     w.string(run_id)
@@ -176,24 +179,58 @@ def candidates_to_cdr(run_id: str, candidate_ids, links, material: Material,
     w.f64(material.gravity)
     w.string(material.elbow)
     w.boolean(want_gradient)
-    rows = np.empty((len(candidate_ids), len(w.buf)), dtype=np.uint8)
-    rows[:] = np.frombuffer(w.buf, dtype=np.uint8)
+    return bytes(w.buf), at_id, at_links
+
+
+_U32 = struct.Struct('<I')
+_F64 = struct.Struct('<d')
+_LINKS = struct.Struct('<3d')
+
+
+def candidates_to_cdr(run_id: str, candidate_ids, links, material: Material,
+                      path_id: str = '', evaluator: str = '',
+                      want_gradient: bool = False) -> list[bytes]:
+    """:func:`candidate_to_cdr` of designs ``links`` (D x 3) with ids ``candidate_ids``:
+    one template, the ids and links filled for all at once."""
+    template, at_id, at_links = _candidate_template(run_id, material, path_id, evaluator,
+                                                    bool(want_gradient))
+    links = np.asarray(links, dtype=float)
+    if len(candidate_ids) == 1:      # a sequential search's step: no numpy rows
+        data = bytearray(template)
+        _U32.pack_into(data, at_id, int(candidate_ids[0]))
+        _LINKS.pack_into(data, at_links, *links.reshape(3).tolist())
+        return [bytes(data)]
+    rows = np.empty((len(candidate_ids), len(template)), dtype=np.uint8)
+    rows[:] = np.frombuffer(template, dtype=np.uint8)
     fields = rows.view(np.dtype({'names': ['id', 'links'], 'formats': ['<u4', ('<f8', 3)],
-                                 'offsets': [at_id, at_links], 'itemsize': len(w.buf)}))
+                                 'offsets': [at_id, at_links], 'itemsize': len(template)}))
     fields['id'][:, 0] = candidate_ids
-    fields['links'][:, 0] = np.asarray(links, dtype=float)
+    fields['links'][:, 0] = links
     return [r.tobytes() for r in rows]
 
 
-def candidate_from_cdr(data: bytes) -> CandidateData:
-    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit."""
-    r = CdrReader(data, 'DesignCandidate')
+_CANDIDATE_VALUES = ('header.stamp.sec', 'header.stamp.nanosec', 'candidate_id',
+                     'link_lengths')
+_CANDIDATE_LAYOUTS = LayoutCache()
+
+
+def _candidate_layout(data: bytes) -> CdrLayout:
+    r = MarkingReader(data, 'DesignCandidate')
     _read_header(r)
     c = CandidateData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
                       r.string('evaluator'), r.f64_array(3, 'link_lengths'),
                       r.f64('mass_per_length'), r.f64('radius'), r.f64('gravity'),
                       r.string('elbow'), r.boolean('want_gradient'))
-    return c
+    return _CANDIDATE_LAYOUTS.add(CdrLayout(r, _CANDIDATE_VALUES, c))
+
+
+def candidate_from_cdr(data: bytes) -> CandidateData:
+    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit. A
+    candidate laid out as one read before (one run's batch) is read from that layout."""
+    layout = _CANDIDATE_LAYOUTS.find(data) or _candidate_layout(data)
+    return layout.message._replace(
+        candidate_id=_U32.unpack_from(data, layout.at['candidate_id'][0])[0],
+        link_lengths=np.frombuffer(data, '<f8', 3, layout.at['link_lengths'][0]))
 
 
 def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
@@ -209,6 +246,16 @@ def candidate_from_msg(msg: DesignCandidate) -> tuple[np.ndarray, Material]:
                            gravity=msg.gravity, elbow=msg.elbow)
 
 
+@functools.lru_cache(maxsize=64)
+def _material(mass_per_length: float, radius: float, gravity: float, elbow: str) -> Material:
+    """A candidate's material; raises naming the bad field (as :func:`candidate_from_msg`)."""
+    for name, value in (('mass_per_length', mass_per_length), ('radius', radius),
+                        ('gravity', gravity)):
+        finite(name, value)
+    return Material(mass_per_length=mass_per_length, radius=radius, gravity=gravity,
+                    elbow=elbow)
+
+
 def candidate_groups(candidates) -> tuple[dict, list]:
     """Candidates (DesignCandidate or CandidateData) grouped to be evaluated together:
     ``{(material, want_gradient): [(candidate, links (3,)), ...]}``, the links of all
@@ -220,19 +267,23 @@ def candidate_groups(candidates) -> tuple[dict, list]:
                            bool(m.want_gradient)), []).append(m)
     groups: dict = {}
     bad: list = []
-    for (*_material, gradient), ms in by_key.items():
-        links = np.array([np.asarray(m.link_lengths, dtype=float) for m in ms])
+    for (*material, gradient), ms in by_key.items():
+        try:
+            group = groups.setdefault((_material(*material), gradient), [])
+        except InvalidParameterError as e:
+            bad.extend((m, str(e)) for m in ms)
+            continue
+        links = np.array([m.link_lengths for m in ms], dtype=float)
         ok = np.isfinite(links).all(axis=1) & (links > 0.0).all(axis=1)
-        material = None
-        for m, L, good in zip(ms, links, ok):
-            try:
-                if not good or material is None:
-                    _, material = candidate_from_msg(m)     # raises naming the field
-            except InvalidParameterError as e:
-                bad.append((m, str(e)))
-                continue
-            groups.setdefault((material, gradient), []).append((m, L))
-    return groups, bad
+        for m, L, good in zip(ms, links, ok.tolist()):
+            if not good:
+                try:
+                    candidate_from_msg(m)        # raises naming the field
+                except InvalidParameterError as e:
+                    bad.append((m, str(e)))
+                    continue
+            group.append((m, L))
+    return {k: v for k, v in groups.items() if v}, bad
 
 
 # -- torque profiles --------------------------------------------------------------------
@@ -262,6 +313,8 @@ class ProfileData(NamedTuple):
     feasible: bool
     reason: str
     stamp_ns: int = 0
+    raw: bytes = b''              # the CDR bytes it was read from, if it was
+    layout: Optional[CdrLayout] = None       # theirs (shared by the profiles alike)
 
 
 _PROFILE_ARRAYS = ('times', 'positions', 'velocities', 'accelerations', 'torques',
@@ -372,15 +425,53 @@ def profiles_to_cdr(ev: Evaluation, candidates: list, path_id: str, evaluator: s
     return out
 
 
-def profile_from_cdr(data: bytes) -> ProfileData:
-    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit;
-    array contents are checked by :func:`evaluation_from_profiles`."""
-    r = CdrReader(data, 'TorqueProfile')
+_PROFILE_VALUES = ('header.stamp.sec', 'header.stamp.nanosec', 'candidate_id',
+                   'link_lengths') + _PROFILE_ARRAYS + ('objective',)
+_PROFILE_LAYOUTS = LayoutCache()
+_STAMP = struct.Struct('<iI')
+
+
+def _read_profile(r: CdrReader) -> ProfileData:
     stamp = _read_header(r)
     return ProfileData(r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
                        r.string('evaluator'), r.f64_array(3, 'link_lengths'),
                        *(r.f64_sequence(name) for name in _PROFILE_ARRAYS),
                        r.f64('objective'), r.boolean('feasible'), r.string('reason'), stamp)
+
+
+def _profile_layout(r: MarkingReader, p: ProfileData) -> CdrLayout:
+    layout = CdrLayout(r, _PROFILE_VALUES, p)
+    spans = [layout.at[name] for name in _PROFILE_ARRAYS]
+    base = min((a for a, b in spans if b > a), default=0)
+    stop = max((b for a, b in spans if b > a), default=base)
+    layout.arrays = (base, (stop - base) // 8,   # the arrays: slices of one block
+                     [slice((a - base) // 8, (b - base) // 8) if b > a else slice(0, 0)
+                      for a, b in spans])
+    return _PROFILE_LAYOUTS.add(layout)
+
+
+def profile_from_cdr(data: bytes) -> ProfileData:
+    """Raises :class:`~dimopt_ros.cdr.CdrError` naming the field that does not fit;
+    array contents are checked by :func:`evaluation_from_profiles`. A feasible design's
+    profile laid out as one read before (the same strings and sizes: the answers of one
+    dynamics node to one run) is read from that layout, its arrays views of ``data``."""
+    layout = _PROFILE_LAYOUTS.find(data)
+    if layout is None:
+        r = MarkingReader(data, 'TorqueProfile')
+        p = _read_profile(r)            # raises naming the field that does not fit
+        if not p.feasible:              # a reason of its own: a layout of its own
+            return p._replace(raw=data)
+        layout = _profile_layout(r, p)
+    at, t = layout.at, layout.message
+    base, count, parts = layout.arrays
+    block = np.frombuffer(data, '<f8', count, base)
+    sec, nsec = _STAMP.unpack_from(data, at['header.stamp.sec'][0])
+    return ProfileData(t.run_id, _U32.unpack_from(data, at['candidate_id'][0])[0],
+                       t.path_id, t.evaluator,
+                       np.frombuffer(data, '<f8', 3, at['link_lengths'][0]),
+                       *(block[part] for part in parts),
+                       _F64.unpack_from(data, at['objective'][0])[0], t.feasible, t.reason,
+                       sec * 10 ** 9 + nsec, data, layout)
 
 
 def from_wire(data: bytes, msg_type):
@@ -414,9 +505,24 @@ def _size(a) -> int:
 
 
 def _flat(arrays: list) -> np.ndarray:
-    """The arrays (numpy arrays of any shape, or sequences) one after another, flat."""
-    return np.concatenate([a if getattr(a, 'ndim', 1) == 1 else np.ravel(a)
-                           for a in arrays] or [np.zeros(0)])
+    """The arrays (numpy arrays of any shape, or sequences) one after another, flat (a
+    view of a single numpy array)."""
+    if len(arrays) == 1:
+        return np.asarray(arrays[0], dtype=float).ravel()
+    try:
+        return np.concatenate(arrays, dtype=float) if arrays else np.zeros(0)
+    except ValueError:          # not all flat
+        return np.concatenate([np.ravel(a) for a in arrays], dtype=float)
+
+
+def _columns(ok: list) -> Optional[dict]:
+    """The arrays of profiles read from bytes of one layout (see :func:`profile_from_cdr`),
+    of every profile at once: ``{field: (len(ok), values)}``; None if they are not."""
+    layout = getattr(ok[0], 'layout', None) if len(ok) > 1 else None
+    if layout is None or any(getattr(p, 'layout', None) is not layout for p in ok):
+        return None
+    rows = layout.rows([p.raw for p in ok])
+    return {name: layout.column(rows, name) for name in _PROFILE_ARRAYS}
 
 
 def evaluation_from_profiles(links, profiles: Iterable,
@@ -427,29 +533,40 @@ def evaluation_from_profiles(links, profiles: Iterable,
     profiles = list(profiles)
     links = np.asarray(links, dtype=float)
     ok = [p for p in profiles if p.feasible]
-    feasible = np.array([bool(p.feasible) for p in profiles], dtype=bool)
-    times = np.asarray(ok[0].times, dtype=float).ravel() if ok else np.zeros(0)
+    columns = _columns(ok)
+    times = _flat([ok[0].times]) if ok else np.zeros(0)
     n = times.shape[0]
-    if any(_size(p.times) != n for p in ok) or not (
-            _flat([p.times for p in ok]).reshape(len(ok), n) == times).all():
+    if columns is not None:
+        alike = (columns['times'] == times).all()
+    else:
+        alike = len(ok) < 2 or (all(_size(p.times) == n for p in ok) and (
+            _flat([p.times for p in ok]).reshape(len(ok), n) == times).all())
+    if not alike:
         raise InvalidParameterError('times', n, 'profiles of one batch must share their '
                                     'times')
+    every = len(ok) == len(profiles)
+    feasible = np.ones(len(profiles), dtype=bool) if every else \
+        np.array([bool(p.feasible) for p in profiles], dtype=bool)
     fields = {}
     for key, name, per in _PER_SAMPLE + (_JACOBIANS if gradient else ()):
-        shape = (n, 3) if per == 3 else (n, 3, 3)
-        arrays = [getattr(p, name) for p in ok]
-        bad = next((k for k in map(_size, arrays) if k != n * per), None)
+        shape = (len(ok), n, 3) if per == 3 else (len(ok), n, 3, 3)
+        if columns is not None:          # one layout: one size for all
+            stacked = columns[name]
+            bad = stacked.shape[1] if stacked.shape[1] != n * per else None
+        else:
+            arrays = [getattr(p, name) for p in ok]
+            bad = next((k for k in map(_size, arrays) if k != n * per), None)
+            stacked = _flat(arrays) if bad is None else None
         if bad is not None:
             raise InvalidParameterError(name, bad, f'must hold {per} values per sample '
                                         f'({n * per})')
-        stacked = _flat(arrays)
         if not np.isfinite(stacked).all():
             raise InvalidParameterError(name, 'non-finite', 'must be finite')
-        if len(ok) == len(profiles):
-            fields[key] = stacked.reshape((len(ok),) + shape)
+        if every:
+            fields[key] = stacked.reshape(shape)
         else:
-            fields[key] = np.zeros((len(profiles),) + shape)
-            fields[key][feasible] = stacked.reshape((len(ok),) + shape)
+            fields[key] = np.zeros((len(profiles),) + shape[1:])
+            fields[key][feasible] = stacked.reshape(shape)
     return Evaluation(links, times, fields['q'], fields['qd'], fields['qdd'], fields['tau'],
                       fields.get('dqd'), fields.get('dtau'), feasible,
                       tuple(p.reason for p in profiles))

@@ -90,8 +90,10 @@ class Handshake:
 class GraphEvaluator:
     def __init__(self, run_id: str, path_id: str, material: Material,
                  publish: Callable, evaluators: Callable[[], list],
-                 timeout: float, retries: int, nodes: Optional[list] = None) -> None:
-        """``nodes``: the dynamics nodes just seen (the handshake's), if known."""
+                 timeout: float, retries: int, nodes: Optional[list] = None,
+                 idle: Callable[[], None] = lambda: None) -> None:
+        """``nodes``: the dynamics nodes just seen (the handshake's), if known; ``idle``:
+        work to do once a batch is sent, while the dynamics nodes evaluate it."""
         self.run_id, self.path_id, self.material = run_id, path_id, material
         self._publish = publish                # DesignCandidate -> None
         self._evaluators = evaluators          # () -> names of live dynamics nodes
@@ -108,6 +110,7 @@ class GraphEvaluator:
         self.counts: Counter = Counter()       # answers per dynamics node
         self.ignored: Counter = Counter()      # stale / duplicate / foreign / malformed
         self.cancelled = False
+        self._idle = idle
 
     # called from the executor thread
     def on_profile(self, msg: TorqueProfile) -> None:
@@ -206,6 +209,7 @@ class GraphEvaluator:
             for data in candidates_to_cdr(self.run_id, [ids[i] for i in mine], links[mine],
                                           self.material, self.path_id, name, gradient):
                 self._publish(data)
+        self._idle()           # e.g. the last batch's status, while the nodes work
         for attempt in range(self.retries + 1):
             deadline = time.monotonic() + self.timeout
             with self._cond:

@@ -69,6 +69,7 @@ class RunSession:
         self.recorder = None      # a RunRecorder, or a RemoteRecorder of the node's process
         self._result_heard = threading.Event()
         self._outcome: Optional[dict] = None      # set once the result is out
+        self._pending: Optional[tuple] = None     # a status not sent yet
         self.path = os.path.join(bag_dir, f'{run_id}.mcap') if bag_dir else ''
         if self.path:
             self.recorder = open_recorder(self.path, {
@@ -116,11 +117,22 @@ class RunSession:
                 self.recorder.record(self.topics[key], msg, spec[2])
 
     def _status(self, state: str, problem: Optional[Problem], message: str = '') -> None:
+        self._observe(problem, state, message)
+        self._flush_status()
+
+    def _observe(self, problem: Optional[Problem], state: str = 'running',
+                 message: str = '') -> None:
+        """After each batch: its status, sent by :meth:`_flush_status` once the next
+        batch is out (while the dynamics nodes work on it) or when the run ends."""
         best = problem.best() if problem is not None else None
-        self._send('status', status_to_msg(
-            self.run_id, state, problem.batches if problem else 0,
-            problem.evaluations if problem else 0, best.links if best else None,
-            best.objective if best else 0.0, message))
+        self._pending = (state, problem.batches if problem else 0,
+                         problem.evaluations if problem else 0, best.links if best else None,
+                         best.objective if best else 0.0, message)
+
+    def _flush_status(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._send('status', status_to_msg(self.run_id, *pending))
 
     def _drain(self, limit: float = 5.0) -> None:
         """Until our result came back through DDS (to be recorded), at most ``limit``."""
@@ -142,9 +154,8 @@ class RunSession:
             self.evaluator = GraphEvaluator(
                 self.run_id, path_msg.path_id, material,
                 lambda m: self._send('candidates', m),
-                self.evaluators, self.timeout, self.retries, nodes)
-            problem = Problem(path, material, search, self.evaluator,
-                              lambda pr: self._status('running', pr))
+                self.evaluators, self.timeout, self.retries, nodes, self._flush_status)
+            problem = Problem(path, material, search, self.evaluator, self._observe)
             self.log.info(f'run {self.run_id}: {search.method} on path {path_msg.path_id}')
             result = optimize(problem)
             message = result.message
@@ -152,6 +163,7 @@ class RunSession:
             message = f'run failed: {e}'
             self.log.error(f'run {self.run_id}: {message}')
         counts = dict(self.evaluator.counts) if self.evaluator else {}
+        self._flush_status()              # the last batch's
         state = 'succeeded' if result is not None else 'failed'
         self._status(state, problem, message)
         self._outcome = {

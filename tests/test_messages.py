@@ -148,7 +148,7 @@ def test_profile_cdr_round_trips_and_stacks_into_the_batch_evaluation(gradient):
     assert [deserialize_message(b, dm.TorqueProfile) for b in wire] == msgs
     back = [cv.from_wire(serialize_message(m), dm.TorqueProfile) for m in msgs]
     for d, b in zip(datas, back):
-        for name in d._fields:
+        for name in set(d._fields) - {'raw', 'layout'}:     # what it was read from
             assert np.array_equal(np.ravel(getattr(d, name)), np.ravel(getattr(b, name)))
     got = cv.evaluation_from_profiles(links, back, gradient)
     assert list(got.feasible) == [True, False, True] and got.reasons == ev.reasons
@@ -186,6 +186,87 @@ def test_a_batch_of_answers_written_at_once_is_the_answers_written_one_by_one(gr
     assert [deserialize_message(b, dm.DesignCandidate) for b in wire] == [
         cv.candidate_to_msg('run-a', c.candidate_id, links[i], mat, 'p', '/dyn', gradient)
         for i, c in enumerate(cands)]
+
+
+def _same_profile(ours, msg) -> None:
+    """A profile we read from bytes is rclpy's message of those bytes, field for field."""
+    for name in msg.get_fields_and_field_types():
+        if name != 'header':
+            assert np.array_equal(np.ravel(getattr(ours, name)),
+                                  np.ravel(getattr(msg, name))), name
+    assert ours.stamp_ns == cv.profile_stamp_ns(msg)
+
+
+@pytest.mark.parametrize('gradient', [False, True])
+def test_profiles_read_from_a_layout_seen_before_are_the_profiles_rclpy_reads(gradient):
+    """The optimiser reads a profile laid out as one before (same strings, sizes, flags:
+    one node's answers to one run) straight from that layout. Profiles of the same size
+    that differ anywhere else (another run id or node of the same length, sizes split
+    otherwise) must be read as rclpy reads them, and their stacking must check them."""
+    from rclpy.serialization import deserialize_message
+    path = _path()
+    rng = np.random.default_rng(5)
+    links = np.column_stack([np.ones(30), rng.uniform(0.2, 1.5, 30), rng.uniform(0.2, 1.5, 30)])
+    ev = evaluate(path, links, Material(gravity=9.81), gradient=gradient)
+    assert 0 < ev.feasible.sum() < 30
+    values = rng.uniform(0.0, 5.0, 30)
+    wire = []
+    for run_id, node in (('run-a', '/dyn1'), ('run-b', '/dyn2'), ('run-a', '/dyn2')):
+        cands = [cv.CandidateData(run_id, i, 'p', node, links[i], 1.0, 0.1, 9.81, 'up',
+                                  gradient) for i in range(30)]
+        wire += cv.profiles_to_cdr(ev, cands, 'p', node, values, 10 ** 9 + len(wire))
+    order = rng.permutation(len(wire))          # the three kinds interleaved
+    back = [cv.from_wire(wire[i], dm.TorqueProfile) for i in order]
+    assert sum(b.layout is not None for b in back) == 3 * ev.feasible.sum()
+    assert len({id(b.layout) for b in back if b.layout is not None}) == 3
+    for i, b in zip(order, back):
+        _same_profile(b, deserialize_message(wire[i], dm.TorqueProfile))
+    for k in range(3):                           # each run and node's batch, stacked
+        mine = [b for i, b in sorted(zip(order, back), key=lambda x: x[0])
+                if k * 30 <= i < (k + 1) * 30]
+        got = cv.evaluation_from_profiles(links, mine, gradient)
+        for name in ('q', 'qd', 'qdd', 'tau') + (('dqd', 'dtau') if gradient else ()):
+            assert np.array_equal(getattr(got, name), getattr(ev, name)), name
+        assert got.reasons == ev.reasons
+    ok = [i for i in range(30) if ev.feasible[i]][:2]
+    nan = bytearray(wire[ok[1]])                 # a value of one layout's torques
+    start = back[list(order).index(ok[0])].layout.at['torques'][0]
+    nan[start + 8:start + 16] = np.float64(np.nan).tobytes()
+    again = [cv.from_wire(wire[ok[0]], dm.TorqueProfile),
+             cv.from_wire(bytes(nan), dm.TorqueProfile)]
+    assert again[0].layout is again[1].layout
+    with pytest.raises(InvalidParameterError) as e:
+        cv.evaluation_from_profiles(links[ok], again, gradient)
+    assert e.value.field == 'torques'
+    n = path.times.size                          # the same size, split otherwise
+    cand = cv.CandidateData('run-a', 0, 'p', '/dyn1', links[ok[0]], 1.0, 0.1, 9.81, 'up',
+                            gradient)
+    p = cv.profile_data(ev, ok[0], cand, 'p', '/dyn1', 1.0)
+    odd = p._replace(positions=np.ones(3 * n + 3), velocities=np.ones(3 * n - 3))
+    data = cv.profile_to_cdr(odd)
+    assert len(data) == len(wire[ok[0]])
+    read = cv.from_wire(data, dm.TorqueProfile)
+    _same_profile(read, deserialize_message(data, dm.TorqueProfile))
+    assert read.layout is not again[0].layout
+    with pytest.raises(InvalidParameterError) as e:
+        cv.evaluation_from_profiles(links[ok], [again[0], read], gradient)
+    assert e.value.field == 'positions'
+
+
+def test_candidates_read_from_a_layout_seen_before_are_the_candidates_rclpy_reads():
+    from rclpy.serialization import deserialize_message
+    links = np.array([[1.0, 0.8, 1.2], [1.1, 0.7, 0.9], [0.9, 1.3, 0.6]])
+    wire = []
+    for run_id, node, mat in (('run-a', '/dyn1', Material()), ('run-b', '/dyn2', Material()),
+                              ('run-a', '/dyn1', Material(gravity=9.81))):
+        wire += cv.candidates_to_cdr(run_id, [4, 5, 6], links, mat, 'p', node, True)
+    assert len({len(w) for w in wire}) == 1
+    for data in wire + wire[::-1]:
+        ours, msg = cv.from_wire(data, dm.DesignCandidate), deserialize_message(
+            data, dm.DesignCandidate)
+        for name in msg.get_fields_and_field_types():
+            if name != 'header':
+                assert np.array_equal(getattr(ours, name), getattr(msg, name)), name
 
 
 def test_bytes_that_are_not_the_message_raise_naming_the_field():
