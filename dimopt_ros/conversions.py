@@ -474,6 +474,20 @@ def profile_from_cdr(data: bytes) -> ProfileData:
                        sec * 10 ** 9 + nsec, data, layout)
 
 
+class RunTag(NamedTuple):
+    """What the optimiser needs of its own result when DDS brings it back: the run."""
+    run_id: str
+
+
+def run_tag_from_cdr(data: bytes, type_name: str = 'OptimizationResult') -> RunTag:
+    """The run id of a message whose fields begin with a std_msgs/Header and the run id
+    (OptimizationResult, OptimizationStatus), read without the rest (a result holds the
+    whole history: rclpy takes milliseconds for it). Raises CdrError."""
+    r = CdrReader(data, type_name)
+    _read_header(r)
+    return RunTag(r.string('run_id'))
+
+
 def from_wire(data: bytes, msg_type):
     """A message from the bytes DDS delivered. DesignCandidate and TorqueProfile (the
     loop's high-rate types) in little endian (every x86/ARM host) are read directly into

@@ -70,6 +70,7 @@ class RunSession:
         self._result_heard = threading.Event()
         self._outcome: Optional[dict] = None      # set once the result is out
         self._pending: Optional[tuple] = None     # a status not sent yet
+        self._unrecorded: list = []               # candidates sent, to record
         self.path = os.path.join(bag_dir, f'{run_id}.mcap') if bag_dir else ''
         if self.path:
             self.recorder = open_recorder(self.path, {
@@ -80,15 +81,21 @@ class RunSession:
     def _ours(self, key: str, msg) -> bool:
         return getattr(msg, 'run_id', None) == self.run_id   # the path: see run()
 
-    def on_message(self, key: str, spec, data: bytes, msg) -> None:
-        """A message of topic ``key`` (``spec`` = (class, topic, qos)) as DDS gave it."""
+    def on_messages(self, key: str, spec, items: list) -> None:
+        """Messages of topic ``key`` (``spec`` = (class, topic, qos)) as DDS gave them,
+        taken at once: ``[(CDR bytes, message)]``; recorded with one call."""
         if key == 'profiles' and self.evaluator is not None:
-            self.evaluator.on_profile(msg)
-        if self.recorder is not None and self._ours(key, msg):
-            self.recorder.record_raw(self.topics[key], spec[0], data, spec[2])
-            if key == 'profiles' and self.record_stream and msg.feasible:
-                js = LOOP_TOPICS['joint_states']      # the stream the profile stands for
-                self.recorder.record_stream(self.topics['joint_states'], js[0], data, js[2])
+            for _, msg in items:
+                self.evaluator.on_profile(msg)
+        if self.recorder is None or not items:
+            return
+        streamed = key == 'profiles' and self.record_stream
+        ours = [(data, time.time_ns(), streamed and bool(msg.feasible))
+                for data, msg in items if self._ours(key, msg)]
+        if ours:
+            js = LOOP_TOPICS['joint_states']     # the stream a feasible profile stands for
+            self.recorder.record_batch(self.topics[key], spec[0], ours, spec[2],
+                                       (self.topics['joint_states'], js[0], js[2]))
             if key == 'result':
                 self._result_heard.set()
 
@@ -107,14 +114,25 @@ class RunSession:
 
     # -- the worker -----------------------------------------------------------------
     def _send(self, key: str, msg) -> None:
-        """Publish ``msg`` (a message, or its CDR bytes) on ``key`` and record it."""
+        """Publish ``msg`` (a message) on ``key`` and record it."""
         self.publish[key](msg)
         if self.recorder is not None:
-            spec = LOOP_TOPICS[key]
-            if isinstance(msg, bytes):
-                self.recorder.record_raw(self.topics[key], spec[0], msg, spec[2])
-            else:
-                self.recorder.record(self.topics[key], msg, spec[2])
+            self.recorder.record(self.topics[key], msg, LOOP_TOPICS[key][2])
+
+    def _send_candidate(self, data: bytes) -> None:
+        """Publish a candidate's CDR bytes; recorded with its batch (:meth:`_idle`)."""
+        self.publish['candidates'](data)
+        if self.recorder is not None:
+            self._unrecorded.append((data, time.time_ns(), False))
+
+    def _idle(self) -> None:
+        """Once a batch is out, while the dynamics nodes work on it (and at the end): its
+        candidates recorded with one call, the last batch's status sent."""
+        if self._unrecorded:
+            items, self._unrecorded = self._unrecorded, []
+            spec = LOOP_TOPICS['candidates']
+            self.recorder.record_batch(self.topics['candidates'], spec[0], items, spec[2])
+        self._flush_status()
 
     def _status(self, state: str, problem: Optional[Problem], message: str = '') -> None:
         self._observe(problem, state, message)
@@ -153,17 +171,16 @@ class RunSession:
             path = path_from_msg(path_msg)
             self.evaluator = GraphEvaluator(
                 self.run_id, path_msg.path_id, material,
-                lambda m: self._send('candidates', m),
-                self.evaluators, self.timeout, self.retries, nodes, self._flush_status)
+                self._send_candidate, self.evaluators, self.timeout, self.retries, nodes,
+                self._idle)
             problem = Problem(path, material, search, self.evaluator, self._observe)
-            self.log.info(f'run {self.run_id}: {search.method} on path {path_msg.path_id}')
             result = optimize(problem)
             message = result.message
         except DimoptError as e:
             message = f'run failed: {e}'
             self.log.error(f'run {self.run_id}: {message}')
         counts = dict(self.evaluator.counts) if self.evaluator else {}
-        self._flush_status()              # the last batch's
+        self._idle()              # the last batch's status (and re-sent candidates)
         state = 'succeeded' if result is not None else 'failed'
         self._status(state, problem, message)
         self._outcome = {
@@ -180,4 +197,6 @@ class RunSession:
         if self.recorder is not None:
             self._drain()
             self._close(self._outcome)
-        self.log.info(f'run {self.run_id} {state}: {message}')
+        # one line a run, once it is over (rclpy's logger costs 0.2 ms a line)
+        self.log.info(f'run {self.run_id} ({s.get("method")} on path '
+                      f'{path_msg.path_id if path_msg is not None else "-"}) {state}: {message}')

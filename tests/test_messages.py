@@ -334,6 +334,21 @@ def test_frame_id_is_read_from_the_cdr_bytes():
     assert cv.header_frame_id(b'') == ''
 
 
+def test_the_run_of_a_result_is_read_from_its_bytes_alone():
+    """The optimiser reads only the run id of its own result coming back (rclpy reads
+    the whole history); a status has the same first fields."""
+    from rclpy.serialization import serialize_message
+    from dimopt_ros.cdr import CdrError
+    result = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0)).solve()
+    data = serialize_message(cv.result_to_msg('run-é7', result, 'ok', {'/a': 3}, '{}', 1.0,
+                                              2.0, 'x.mcap', result.history))
+    assert cv.run_tag_from_cdr(data) == cv.RunTag('run-é7')
+    status = serialize_message(cv.status_to_msg('s-1', 'running', 2, 9, None, 1.0))
+    assert cv.run_tag_from_cdr(status, 'OptimizationStatus').run_id == 's-1'
+    with pytest.raises(CdrError, match='OptimizationResult.run_id'):
+        cv.run_tag_from_cdr(data[:20])
+
+
 def test_result_round_trip():
     result = Case(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0)).solve()
     msg = cv.result_to_msg('r1', result, 'ok', {'/a': 3, '/b': 4}, '{}', 1.0, 2.0,

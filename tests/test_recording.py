@@ -611,6 +611,38 @@ def test_the_recorder_process_writes_what_the_writer_thread_writes(tmp_path):
     assert len(messages) == len(there)
 
 
+def test_a_batch_recorded_at_once_is_its_messages_recorded_one_by_one(tmp_path):
+    """The loop records what it took or sent at once with one call (record_batch): the
+    file must be that of a record_raw per message and a record_stream after each one
+    streamed, through the recorder process and by the writer's own thread alike."""
+    from dimopt_ros.interfaces import LOOP_TOPICS
+    from dimopt_ros.recording.service import RecorderProcess
+    pcls, ptopic, pqos = LOOP_TOPICS['profiles']
+    jcls, jtopic, jqos = LOOP_TOPICS['joint_states']
+    ptopic, stream = '/' + ptopic, ('/' + jtopic, jcls, jqos)
+    items = [(data, 10 ** 15 + k * 10 ** 6, k % 3 != 0)
+             for k, data in enumerate(_profiles_cdr(30))]
+    with RunRecorder(str(tmp_path / 'one-by-one.mcap'), {'run_id': 'batch'}) as rec:
+        for data, now, streamed in items:
+            rec.record_raw(ptopic, pcls, data, pqos, now)
+            if streamed:
+                rec.record_stream(stream[0], jcls, data, jqos, now)
+    process = RecorderProcess()
+    try:
+        for name in ('thread', 'process'):
+            path = str(tmp_path / f'{name}.mcap')
+            with (RunRecorder(path, {'run_id': 'batch'}) if name == 'thread' else
+                  process.open(path, {'run_id': 'batch'})) as rec:
+                for batch in (items[:1], items[1:17], items[17:]):
+                    rec.record_batch(ptopic, pcls, batch, pqos, stream)
+    finally:
+        process.close()
+    want = _file_messages(str(tmp_path / 'one-by-one.mcap'))
+    assert len(want) == 30 + 20 * 31
+    for name in ('thread', 'process'):
+        assert _file_messages(str(tmp_path / f'{name}.mcap')) == want, name
+
+
 def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
     """The pipe's end (the optimiser gone) finishes every open recording, as
     interrupted; a recording whose process died fails with a clear error at close, and

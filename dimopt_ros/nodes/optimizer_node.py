@@ -20,7 +20,7 @@ from typing import Optional
 from dimopt_msgs.msg import RunRequest
 from rclpy.node import Node
 
-from ..conversions import from_wire, run_request_overrides
+from ..conversions import from_wire, run_request_overrides, run_tag_from_cdr
 from ..core.errors import DimoptError
 from ..graph_evaluator import Handshake, dynamics_nodes
 from ..interfaces import LOOP_TOPICS as TOPICS
@@ -62,25 +62,25 @@ class OptimizerNode(Node):
 
     def _on_raw(self, key: str, data: Optional[bytes], batch: Optional[list] = None) -> None:
         """Every subscription is raw: the bytes are recorded as DDS delivered them."""
-        for d in batch or [data] + take_queued(self._subs[key]):
-            self._take(key, d)
+        items = [(d, m) for d in batch or [data] + take_queued(self._subs[key])
+                 for m in [self._take(key, d)] if m is not None]
+        session = self.session      # one read: the worker may end the run meanwhile
+        if session is not None:
+            session.on_messages(key, TOPICS[key], items)
+        elif key == 'profiles':
+            self.ignored['no run'] += len(items)
 
-    def _take(self, key: str, data: bytes) -> None:
+    def _take(self, key: str, data: bytes):
+        """The message of ``data``; None if malformed (counted) or a ping's answer."""
         self.received[key] += 1
         try:
-            msg = from_wire(data, TOPICS[key][0])
+            msg = run_tag_from_cdr(data) if key == 'result' else from_wire(data, TOPICS[key][0])
         except DimoptError:
             self.ignored['malformed'] += 1
-            return
+            return None
         if key == 'path':
             self.path = (msg, data)
-        if key == 'profiles' and self._handshake.on_profile(msg):
-            return
-        session = self.session
-        if session is not None:
-            session.on_message(key, TOPICS[key], data, msg)
-        elif key == 'profiles':
-            self.ignored['no run'] += 1
+        return None if key == 'profiles' and self._handshake.on_profile(msg) else msg
 
     def _on_request(self, msg: RunRequest) -> None:
         if not self.start_run(msg.run_id, run_request_overrides(msg), msg.path_id):

@@ -48,6 +48,11 @@ FRAME = struct.Struct('<BHHHQI')
 OPEN, CHANNEL, MESSAGE, STREAM, CLOSE = range(1, 6)
 MAX_PAYLOAD = 1 << 30     # bytes: a frame's payload is far smaller (a profile: 10-25 kB)
 PIPE_SIZE = 1 << 20     # bytes of the pipe's kernel buffer (Linux's default limit)
+READ_BUFFER = 4 << 20   # bytes the process reads at most at once
+# glibc's malloc in the process keeps what it freed (64 MiB) instead of handing it back
+# at once: each run's megabytes of chunks were fresh pages again, faulted in one by one
+MALLOC = {'MALLOC_TRIM_THRESHOLD_': str(64 << 20), 'MALLOC_TOP_PAD_': str(16 << 20),
+          'MALLOC_MMAP_THRESHOLD_': str(64 << 20)}
 NICE = 10      # the process's niceness: the loop's processes come first
 
 
@@ -107,7 +112,7 @@ class _Pipe:
     def __init__(self) -> None:
         self.proc = subprocess.Popen([sys.executable, '-m', __name__],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     close_fds=True)
+                                     close_fds=True, env={**os.environ, **MALLOC})
         try:
             fcntl.fcntl(self.proc.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_SIZE)
         except (AttributeError, OSError):
@@ -129,15 +134,21 @@ class _Pipe:
     def send(self, kind: int, rid: int, cid: int, ref: int, stamp: int,
              payload: bytes = b'', urgent: bool = False) -> bool:
         """Queue a frame for the pipe (the payload is not copied); False if the process
-        is gone. Appending to a deque needs no lock (one append is atomic)."""
-        queue = self._queue
+        is gone."""
+        return self.send_many([(kind, rid, cid, ref, stamp, payload)], urgent)
+
+    def send_many(self, frames: list, urgent: bool = False) -> bool:
+        """Queue frames ``(kind, rid, cid, ref, stamp, payload)``, in order, with one
+        extend of the queue: no lock, and another thread's frames may come between two
+        of them, never inside one (a frame's two parts split put the pipe out of step)."""
+        queue, pack = self._queue, FRAME.pack
         while len(queue) > self.LIMIT and not (self.dead or self._closing):
             self._drained.clear()
             self._drained.wait(self.PERIOD)          # the process falls behind: wait
         if self.dead or self._closing:
             return False
-        # one append: a frame's two parts must not be split by another thread's frame
-        queue.append((FRAME.pack(kind, rid, cid, ref, stamp, len(payload)), payload))
+        queue.extend([(pack(kind, rid, cid, ref, stamp, len(payload)), payload)
+                      for kind, rid, cid, ref, stamp, payload in frames])
         if urgent or self._idle:
             self._idle = False
             self._wake.set()
@@ -269,6 +280,27 @@ class RemoteRecorder:
         except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
             self._error = self._error or e
 
+    def record_batch(self, topic: str, msg_class, items: list, qos,
+                     stream: Optional[tuple] = None) -> None:
+        """:meth:`record_raw` of every ``(CDR bytes, stamp [ns], streamed)`` of ``items``,
+        each followed by its joint-state stream (:meth:`record_stream`) on ``stream`` =
+        (topic, class, qos) if ``streamed``: one call, one queueing, for the messages
+        the loop took or sent at once."""
+        if self.closed or not items:
+            return
+        try:
+            cid = self._channel(topic, msg_class, qos)
+            sid = self._channel(*stream) if stream is not None else 0
+            frames = []
+            for data, stamp, streamed in items:
+                frames.append((MESSAGE, self._rid, cid, 0, stamp, data))
+                if streamed and sid:
+                    frames.append((STREAM, self._rid, sid, cid, stamp, b''))
+            self._last[cid] = items[-1][0]
+            self._sent(self._process.send_many(frames))
+        except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
+            self._error = self._error or e
+
     def record_stream(self, topic: str, msg_class, profile: bytes, qos,
                       stamp_ns: Optional[int] = None) -> None:
         """The joint-state stream of a profile, given as its CDR bytes: if those are the
@@ -382,7 +414,10 @@ def main() -> int:
 
     def answer(reply: dict) -> None:
         replies.write(json.dumps(reply) + '\n')
-    return 0 if serve(sys.stdin.buffer, answer) else 1
+    # reads of the pipe take all it holds at once (a megabyte): one wake-up of the node's
+    # pipe thread per read, not one per frame, while a burst of profiles comes in
+    stream = open(sys.stdin.fileno(), 'rb', buffering=READ_BUFFER, closefd=False)
+    return 0 if serve(stream, answer) else 1
 
 
 if __name__ == '__main__':

@@ -95,6 +95,7 @@ class RunRecorder:
         self._channels: dict = {}      # topic -> (channel id, type name, qos yaml, hash)
         self._last: dict = {}          # channel id -> last log time [ns]
         self._counts: dict = {}
+        self._chunks = 0          # chunks completed when the file was last flushed
         self.closed = False
         self.started_ns = time.time_ns()
         self._writer.add_metadata('dimopt.run', _strings(run_metadata))
@@ -142,11 +143,21 @@ class RunRecorder:
         elif item is not None and not isinstance(item[2], _Stream) and self._error is None:
             try:            # a message passes the held stream: written at once
                 self._write(*item)
-                self._file.flush()     # a completed chunk goes to the kernel at once
+                self._hand_over()
             except Exception as e:      # noqa: BLE001 - reported by close()
                 self._error = e
         else:
             self._consume([item])
+
+    def record_batch(self, topic: str, msg_class, items: list, qos: QoSProfile,
+                     stream: Optional[tuple] = None) -> None:
+        """:meth:`record_raw` of every ``(CDR bytes, stamp [ns], streamed)`` of ``items``,
+        each followed by its joint-state stream (:meth:`record_stream`) on ``stream`` =
+        (topic, class, qos) if ``streamed``."""
+        for data, stamp, streamed in items:
+            self.record_raw(topic, msg_class, data, qos, stamp)
+            if streamed and stream is not None:
+                self.record_stream(stream[0], stream[1], data, stream[2], stamp)
 
     def record_stream(self, topic: str, msg_class, profile, qos: QoSProfile,
                       stamp_ns: Optional[int] = None) -> None:
@@ -196,8 +207,18 @@ class RunRecorder:
                 time.sleep(0)       # hand the GIL over: the loop's threads wait for it
                 worked = time.perf_counter()
         with self._lock:
-            self._file.flush()     # a completed chunk goes to the kernel at once
+            self._hand_over()
         return True
+
+    def _hand_over(self) -> None:
+        """A chunk completed since the last call goes to the kernel at once (what a
+        SIGKILL must find on disk); nothing else to do if none was (a flush of this file
+        costs a seek, a system call, even with nothing to write)."""
+        stats = getattr(self._writer, '_Writer__statistics', None)
+        chunks = stats.chunk_count if stats is not None else -1
+        if chunks != self._chunks or chunks < 0:
+            self._chunks = chunks
+            self._file.flush()
 
     HOLD = 0.2      # [s] longest a stream waits for the next profile's to join its block
     # [s] longest the writer keeps the GIL from the loop's threads, as far as it can tell:
@@ -254,7 +275,7 @@ class RunRecorder:
         entries = np.empty((k, 2), dtype='<u8')
         entries[:, 0] = times
         entries[:, 1] = chunk.record_writer.count + (31 + length) * np.arange(k)
-        chunk.record_writer.write(records.tobytes())
+        chunk.record_writer.write(np.ascontiguousarray(records).data)    # no copy
         self._added(chunk, cid, int(times[0]), int(times[-1]), k).blocks.append(entries)
         self._last[cid] = int(times[-1])
         self._counts[cid] += k
