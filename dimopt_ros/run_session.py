@@ -69,6 +69,7 @@ class RunSession:
         self.recorder = None      # a RunRecorder, or a RemoteRecorder of the node's process
         self._result_heard = threading.Event()
         self._outcome: Optional[dict] = None      # set once the result is out
+        self._cancelled = False
         self._pending: Optional[tuple] = None     # a status not sent yet
         self._unrecorded: list = []               # candidates sent, to record
         self.path = os.path.join(bag_dir, f'{run_id}.mcap') if bag_dir else ''
@@ -100,7 +101,9 @@ class RunSession:
                 self._result_heard.set()
 
     def cancel(self, why: str) -> None:
-        """Stop the run (e.g. the node is shutting down); the recording is finished."""
+        """Stop the run (e.g. the node is shutting down); the recording is finished, as
+        interrupted unless the run had ended already."""
+        self._cancelled = True      # first: the search, stopped, must not say it ended
         if self.evaluator is not None:
             self.evaluator.cancel()
         if self.recorder is not None:
@@ -183,20 +186,22 @@ class RunSession:
         self._idle()              # the last batch's status (and re-sent candidates)
         state = 'succeeded' if result is not None else 'failed'
         self._status(state, problem, message)
-        self._outcome = {
+        outcome = {
             'outcome': state, 'message': message,
             'evaluations': problem.evaluations if problem else 0,
             'links': list(result.links) if result else None,
             'objective': result.objective if result else None,
             'evaluations_per_node': counts,
             'ignored_profiles': dict(self.evaluator.ignored) if self.evaluator else {}}
+        if not self._cancelled:      # else the file says interrupted (cancel() closes it)
+            self._outcome = outcome
         self.publish['result'](result_to_msg(
             self.run_id, result, message, counts,
             json.dumps(result.settings if result else s), self.started, time.time(),
             self.path, result.history if result is not None else ()))
         if self.recorder is not None:
             self._drain()
-            self._close(self._outcome)
+            self._close(self._outcome or outcome)
         # one line a run, once it is over (rclpy's logger costs 0.2 ms a line)
         self.log.info(f'run {self.run_id} ({s.get("method")} on path '
                       f'{path_msg.path_id if path_msg is not None else "-"}) {state}: {message}')

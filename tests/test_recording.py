@@ -676,6 +676,33 @@ def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
         process.close()
 
 
+def test_the_recorder_process_keeps_out_of_the_loops_way_unless_behind():
+    """In a process of its own (its scheduling is the process's): SCHED_IDLE at nice 10
+    while it keeps up; nice 10 under SCHED_OTHER once a second behind, or to finish a
+    file, and SCHED_IDLE again once caught up. Where it could not come back from
+    SCHED_IDLE (no CAP_SYS_NICE, RLIMIT_NICE too low), it never goes there."""
+    import json
+    import subprocess
+    import sys
+    script = (
+        'import json, os, time\n'
+        'from dimopt_ros.recording.priority import Priority, _may_leave_idle\n'
+        'p = Priority(); p.start(); seen = [os.sched_getscheduler(0)]\n'
+        'p.behind_by(time.time_ns() - 3 * 10 ** 9); seen.append(os.sched_getscheduler(0))\n'
+        'p.behind_by(time.time_ns()); seen.append(os.sched_getscheduler(0))\n'
+        'p.urgent(); seen.append(os.sched_getscheduler(0))\n'
+        'print(json.dumps({"seen": seen, "nice": os.nice(0), "can": _may_leave_idle(),\n'
+        '                  "idle": os.SCHED_IDLE, "other": os.SCHED_OTHER}))\n')
+    out = json.loads(subprocess.run([sys.executable, '-c', script], capture_output=True,
+                                    text=True, check=True, timeout=60).stdout)
+    idle, other = out['idle'], out['other']
+    assert out['nice'] == 10
+    if out['can']:
+        assert out['seen'] == [idle, other, idle, other]
+    else:
+        assert out['seen'] == [other] * 4
+
+
 def test_the_recorder_process_takes_messages_from_several_threads_at_once(tmp_path):
     """The loop records from three threads (candidates and status, profiles, the result):
     frames queued at the same time must reach the process whole, each thread's in order."""

@@ -3,11 +3,12 @@
 In the node, a run's recorder (:class:`RemoteRecorder`, the interface of
 :class:`~dimopt_ros.recording.writer.RunRecorder`) queues each message's bytes for a
 thread that writes them to a pipe every few milliseconds (one ``writev`` call); this
-process (``python -m dimopt_ros.recording.service``, at a lower CPU priority) reads the
-pipe and records with a ``RunRecorder``. Written by a thread of the optimiser, the
-recording took 15-30 % of the loop's run time with the joint-state stream: building,
-compressing and writing 6 MB a run took the GIL from the loop's threads, and a share of
-the two cores at the loop's priority.
+process (``python -m dimopt_ros.recording.service``, out of the loop's way: see
+:mod:`~dimopt_ros.recording.priority`) reads the pipe and records with a
+``RunRecorder``. Written by a thread of the optimiser, the recording took 15-30 % of the
+loop's run time with the joint-state stream: building, compressing and writing 6 MB a
+run took the GIL from the loop's threads, and a share of the two cores at the loop's
+priority.
 
 Frames on the pipe: a header (:data:`FRAME`: kind, recorder id, channel id, the channel
 whose last message is this frame's profile (streams), stamp [ns], payload length) and
@@ -39,6 +40,7 @@ from typing import Optional
 from rclpy.serialization import serialize_message
 
 from .errors import RecordingError
+from .priority import Priority
 from .qos import qos_yaml
 from .schema import ros_type_name
 from .writer import CHUNK_SIZE, create_recording
@@ -53,7 +55,6 @@ READ_BUFFER = 4 << 20   # bytes the process reads at most at once
 # at once: each run's megabytes of chunks were fresh pages again, faulted in one by one
 MALLOC = {'MALLOC_TRIM_THRESHOLD_': str(64 << 20), 'MALLOC_TOP_PAD_': str(16 << 20),
           'MALLOC_MMAP_THRESHOLD_': str(64 << 20)}
-NICE = 10      # the process's niceness: the loop's processes come first
 
 
 class RecorderProcess:
@@ -339,7 +340,7 @@ class RemoteRecorder:
         self.close({'outcome': 'failed' if exc_type else 'finished'})
 
 
-def serve(stream, answer) -> bool:
+def serve(stream, answer, priority: Optional[Priority] = None) -> bool:
     """The process's loop: frames from ``stream`` until its end; ``answer(dict)`` replies
     to each close. At the end, every recording still open is finished as interrupted.
     False if it ended at a frame that cannot be one (the pipe out of step: the node then
@@ -364,6 +365,11 @@ def serve(stream, answer) -> bool:
         payload = stream.read(length)
         if len(payload) < length:
             break
+        if priority is not None:          # out of the loop's way, unless behind
+            if kind == CLOSE:
+                priority.urgent()
+            elif stamp and kind in (MESSAGE, STREAM):
+                priority.behind_by(stamp)
         try:
             if kind == OPEN:
                 spec = json.loads(payload)
@@ -408,7 +414,8 @@ def main() -> int:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     from .. import conversions  # noqa: F401 - imported now, not while a run comes in
     from . import writer  # noqa: F401
-    os.nice(NICE)         # once started: the imports (a second of CPU) at the node's priority
+    priority = Priority()
+    priority.start()         # once started: the imports (a second of CPU) at the node's
     replies = os.fdopen(os.dup(sys.stdout.fileno()), 'w', buffering=1)
     sys.stdout = sys.stderr          # nothing else may write to the replies
 
@@ -417,7 +424,7 @@ def main() -> int:
     # reads of the pipe take all it holds at once (a megabyte): one wake-up of the node's
     # pipe thread per read, not one per frame, while a burst of profiles comes in
     stream = open(sys.stdin.fileno(), 'rb', buffering=READ_BUFFER, closefd=False)
-    return 0 if serve(stream, answer) else 1
+    return 0 if serve(stream, answer, priority) else 1
 
 
 if __name__ == '__main__':
