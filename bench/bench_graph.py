@@ -6,8 +6,8 @@
 2. torque-profile round trips per second (candidate out, profile back), one at a time
    and in batches of 100;
 3. the same global run not recorded, recorded without and with the joint-state stream
-   (the same processes, run by run in turn; goal: <= 10 % slower), and the recording's
-   bytes per evaluation.
+   (the same processes, run by run in turn, 40 rounds, with a 90 % interval of the
+   ratio; goal: <= 10 % slower), and the recording's bytes per evaluation.
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import random
 import statistics
 import subprocess
 import tempfile
@@ -42,6 +43,7 @@ from dimopt_ros.recording.reader import is_finished  # noqa: E402
 PATH = dict(start=[1.5, 0.0, 1.0], goal=[1.5, 1.0, 1.0], duration=1.0, samples=100)
 WARM_UPS = itertools.count()
 REPEAT = 5
+ROUNDS = 40         # recorded or not, run by run in turn
 
 
 class Probe:
@@ -104,6 +106,22 @@ def graph(probe: Probe, stream: bool = True, **optimizer):
         stop_processes(procs)
 
 
+def walls(runs: list) -> list:
+    """[s] the wall times of ``runs`` ((time, result) each)."""
+    return [t for t, _ in runs]
+
+
+def interval(a: list, b: list, draws: int = 1000) -> tuple:
+    """90 % interval of median(a) / median(b) - 1 for runs taken in rounds (a[i] and b[i]
+    in round i), by resampling the rounds (seeded)."""
+    rng = random.Random(0)
+    k = range(len(a))
+    ratios = sorted(statistics.median(a[i] for i in pick) /
+                    statistics.median(b[i] for i in pick) - 1
+                    for pick in ([rng.choice(k) for _ in k] for _ in range(draws)))
+    return ratios[int(0.05 * draws)], ratios[int(0.95 * draws)]
+
+
 def main() -> None:
     rclpy.init()
     probe = Probe()
@@ -144,8 +162,8 @@ def main() -> None:
                 print(f'  torque-profile round trips, batches of {batch:3d}: '
                       f'{total / dt:8.0f} /s')
             probe.node.destroy_subscription(probe.answering)
-        print(f'\nrecording (global, N = 100; median of {2 * REPEAT} runs each, after a '
-              f'warm-up)')
+        print(f'\nrecording (global, N = 100; median of {ROUNDS} runs each, after a '
+              f'warm-up; 90 % interval of the median ratio by resampling the rounds)')
         # the same processes record or not, run by run in turn (the optimiser reads
         # `record` and `record_joint_states` at the start of each run): no difference
         # between process placements, which alone move medians by 20 %
@@ -154,8 +172,8 @@ def main() -> None:
                 'recorded, with the joint-state stream': (True, True)}
         runs: dict = {way: [] for way in ways}
         with graph(probe, record=True, bag_dir=bags):
-            for i in range(2 * REPEAT):
-                for way, (record, stream) in ways.items():
+            for i in range(ROUNDS):          # the order turned round each round
+                for way, (record, stream) in list(ways.items())[::1 if i % 2 else -1]:
                     probe.set_parameter('optimizer_node', 'record', record)
                     probe.set_parameter('optimizer_node', 'record_joint_states', stream)
                     runs[way].append(probe.run(f'rec-{record}-{stream}-{i}', 'global'))
@@ -165,9 +183,10 @@ def main() -> None:
             if not r.recording:
                 print(f'  {way:42s}: {t * 1e3:7.1f} ms')
                 continue
+            low, high = interval(walls(got), walls(runs['not recorded (the baseline)']))
             print(f'  {way:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
-                  f'(goal <= +10 %); {os.path.getsize(r.recording) / r.evaluations:7.0f} '
-                  f'bytes per evaluation')
+                  f'({low * 100:+.1f} to {high * 100:+.1f} %; goal <= +10 %); '
+                  f'{os.path.getsize(r.recording) / r.evaluations:7.0f} bytes per evaluation')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()
