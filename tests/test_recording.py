@@ -677,10 +677,11 @@ def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
 
 
 def test_the_recorder_process_keeps_out_of_the_loops_way_unless_behind():
-    """In a process of its own (its scheduling is the process's): SCHED_IDLE at nice 10
-    while it keeps up; nice 10 under SCHED_OTHER once a second behind, or to finish a
-    file, and SCHED_IDLE again once caught up. Where it could not come back from
-    SCHED_IDLE (no CAP_SYS_NICE, RLIMIT_NICE too low), it never goes there."""
+    """In a process of its own (its scheduling is the process's): nice 10 under
+    SCHED_OTHER from the start; SCHED_IDLE while messages come on time; back to nice 10
+    once a second behind, or to finish a file, and SCHED_IDLE again once caught up. Where
+    it could not come back from SCHED_IDLE (no CAP_SYS_NICE, RLIMIT_NICE too low), it
+    never goes there."""
     import json
     import subprocess
     import sys
@@ -688,6 +689,7 @@ def test_the_recorder_process_keeps_out_of_the_loops_way_unless_behind():
         'import json, os, time\n'
         'from dimopt_ros.recording.priority import Priority, _may_leave_idle\n'
         'p = Priority(); p.start(); seen = [os.sched_getscheduler(0)]\n'
+        'p.behind_by(time.time_ns()); seen.append(os.sched_getscheduler(0))\n'
         'p.behind_by(time.time_ns() - 3 * 10 ** 9); seen.append(os.sched_getscheduler(0))\n'
         'p.behind_by(time.time_ns()); seen.append(os.sched_getscheduler(0))\n'
         'p.urgent(); seen.append(os.sched_getscheduler(0))\n'
@@ -698,9 +700,9 @@ def test_the_recorder_process_keeps_out_of_the_loops_way_unless_behind():
     idle, other = out['idle'], out['other']
     assert out['nice'] == 10
     if out['can']:
-        assert out['seen'] == [idle, other, idle, other]
+        assert out['seen'] == [other, idle, other, idle, other]
     else:
-        assert out['seen'] == [other] * 4
+        assert out['seen'] == [other] * 5
 
 
 def test_the_recorder_process_takes_messages_from_several_threads_at_once(tmp_path):

@@ -1,11 +1,13 @@
 """The recorder process's CPU priority: out of the loop's way, never starved.
 
-While it keeps up with the loop, the process runs as SCHED_IDLE: Linux then counts a CPU
-that runs only it as idle, and wakes the loop's threads there at once (at nice 10 they
-were queued behind it, or behind their waker: 0.1 ms more per DDS hop, 4-5 % of a run).
-SCHED_IDLE gets almost no CPU on a busy machine, so the process goes back to nice
-:data:`NICE` when it falls :data:`BEHIND` seconds behind the messages it is given, until
-it has caught up, and to finish a file (the loop waits for that). Leaving SCHED_IDLE
+While it records a run and keeps up with it, the process runs as SCHED_IDLE: Linux then
+counts a CPU that runs only it as idle, and wakes the loop's threads there at once (at
+nice 10 they were queued behind it, or behind their waker: 0.1 ms more per DDS hop, 4-5 %
+of a run). SCHED_IDLE gets almost no CPU on a busy machine, so the process runs at nice
+:data:`NICE` otherwise: from its start until the first message on time, once it falls
+:data:`BEHIND` seconds behind the messages it is given (until it has caught up), to
+finish a file (the loop waits for that) and once the pipe has ended (the node waits for
+it to exit). Leaving SCHED_IDLE
 needs CAP_SYS_NICE or an RLIMIT_NICE that allows the nice value; without either, the
 process keeps nice :data:`NICE` throughout.
 """
@@ -34,7 +36,8 @@ def _may_leave_idle() -> bool:
 
 class Priority:
     """Call :meth:`start` once (after the imports, which run at the node's priority),
-    then :meth:`urgent` or :meth:`behind_by` as frames come."""
+    then :meth:`behind_by` for each message recorded, :meth:`urgent` when the node
+    waits."""
 
     def __init__(self) -> None:
         self.idle = False
@@ -43,7 +46,6 @@ class Priority:
     def start(self) -> None:
         os.nice(NICE)
         self._can = _may_leave_idle()
-        self._set(True)
 
     def _set(self, idle: bool) -> None:
         if idle == self.idle or not self._can:
@@ -57,7 +59,7 @@ class Priority:
         self.idle = idle
 
     def urgent(self) -> None:
-        """The loop waits for what comes next (a file to finish)."""
+        """The node waits for what comes next (a file to finish, the process to end)."""
         self._set(False)
 
     def behind_by(self, stamp_ns: int) -> None:

@@ -400,6 +400,8 @@ def serve(stream, answer, priority: Optional[Priority] = None) -> bool:
                 answer({'recorder': rid, 'error': error})
         except Exception as e:     # noqa: BLE001 - a bad frame spoils its run's file only
             errors.setdefault(rid, f'recording failed: {type(e).__name__}: {e}')
+    if priority is not None:
+        priority.urgent()          # the node waits for the files to be finished
     for rec in recorders.values():
         try:
             rec.close({'outcome': 'interrupted',
