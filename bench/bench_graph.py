@@ -6,8 +6,13 @@
 2. torque-profile round trips per second (candidate out, profile back), one at a time
    and in batches of 100;
 3. the same global run not recorded, recorded without and with the joint-state stream
-   (the same processes, run by run in turn, 40 rounds, with a 90 % interval of the
-   ratio; goal: <= 10 % slower), and the recording's bytes per evaluation.
+   (the same processes, run by run in turn, 60 rounds, with a 90 % interval of the
+   ratio; goal: <= 10 % slower), the recording's bytes per evaluation, and how long
+   after the result its file is finished (the optimiser takes the next run then: what a
+   study of runs one after another pays as well).
+Each run starts once the one before is over: its result in, its file finished (polled
+every half millisecond: at the executor's 10 ms, the run after a recorded one started
+after an idle gap of up to 10 ms the baseline did not have, and cold: 1-3 ms slower).
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
@@ -43,7 +48,8 @@ from dimopt_ros.recording.reader import is_finished  # noqa: E402
 PATH = dict(start=[1.5, 0.0, 1.0], goal=[1.5, 1.0, 1.0], duration=1.0, samples=100)
 WARM_UPS = itertools.count()
 REPEAT = 5
-ROUNDS = 40         # recorded or not, run by run in turn
+ROUNDS = 60         # recorded or not, run by run in turn
+FILE_POLL = 0.0005  # [s] between looks at whether a run's file is finished
 
 
 class Probe:
@@ -52,6 +58,7 @@ class Probe:
         self.ex = SingleThreadedExecutor()
         self.ex.add_node(self.node)
         self.results, self.answers, self.params = {}, [], {}
+        self.finished_after = 0.0   # [s] from the last run's result to its finished file
         self.node.create_subscription(OptimizationResult, TOPIC_RESULT,
                                       lambda m: self.results.setdefault(m.run_id, m),
                                       LATCHED_QOS)
@@ -70,12 +77,12 @@ class Probe:
         if not future.result().results[0].successful:
             raise RuntimeError(f'{node}: {name} := {value} refused')
 
-    def spin_until(self, cond, timeout=120.0) -> None:
+    def spin_until(self, cond, timeout=120.0, step=0.01) -> None:
         deadline = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > deadline:
                 raise RuntimeError('benchmark timed out')
-            self.ex.spin_once(timeout_sec=0.01)
+            self.ex.spin_once(timeout_sec=step)
 
     def run(self, run_id: str, method: str) -> tuple[float, OptimizationResult]:
         t0 = time.perf_counter()
@@ -85,7 +92,8 @@ class Probe:
         elapsed = time.perf_counter() - t0
         result = self.results[run_id]
         if result.recording:    # the optimiser is ready again once the file is finished
-            self.spin_until(lambda: is_finished(result.recording))
+            self.spin_until(lambda: is_finished(result.recording), step=FILE_POLL)
+        self.finished_after = time.perf_counter() - t0 - elapsed
         return elapsed, result
 
 
@@ -171,12 +179,14 @@ def main() -> None:
                 'recorded, without the joint-state stream': (True, False),
                 'recorded, with the joint-state stream': (True, True)}
         runs: dict = {way: [] for way in ways}
+        after: dict = {way: [] for way in ways}     # [s] result to finished file
         with graph(probe, record=True, bag_dir=bags):
             for i in range(ROUNDS):          # the order turned round each round
                 for way, (record, stream) in list(ways.items())[::1 if i % 2 else -1]:
                     probe.set_parameter('optimizer_node', 'record', record)
                     probe.set_parameter('optimizer_node', 'record_joint_states', stream)
                     runs[way].append(probe.run(f'rec-{record}-{stream}-{i}', 'global'))
+                    after[way].append(probe.finished_after)
         base = statistics.median(t for t, _ in runs['not recorded (the baseline)'])
         for way, got in runs.items():
             t, r = statistics.median(t for t, _ in got), got[-1][1]
@@ -186,7 +196,9 @@ def main() -> None:
             low, high = interval(walls(got), walls(runs['not recorded (the baseline)']))
             print(f'  {way:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
                   f'({low * 100:+.1f} to {high * 100:+.1f} %; goal <= +10 %); '
-                  f'{os.path.getsize(r.recording) / r.evaluations:7.0f} bytes per evaluation')
+                  f'{os.path.getsize(r.recording) / r.evaluations:7.0f} bytes per evaluation;'
+                  f'\n  {"":42s}  file finished {statistics.median(after[way]) * 1e3:.1f} ms '
+                  f'after the result')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()

@@ -133,7 +133,7 @@ class OptimizerNode(Node):
         path = wanted() or (None, b'')
         session.run(path[0], TOPICS['path'], path[1], nodes)
         self.session = None
-        self.get_logger().info(f'messages taken so far: {dict(self.received)}')
+        self.get_logger().debug(f'messages taken so far: {dict(self.received)}')
 
     def destroy_node(self) -> None:
         if self.session is not None:
