@@ -21,6 +21,7 @@ import contextlib
 import itertools
 import os
 import random
+import shutil
 import statistics
 import subprocess
 import tempfile
@@ -203,6 +204,7 @@ def main() -> None:
         probe.ex.shutdown()
         probe.node.destroy_node()
         rclpy.try_shutdown()
+        shutil.rmtree(bags, ignore_errors=True)     # 300 MB of recordings
 
 
 if __name__ == '__main__':
