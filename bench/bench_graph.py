@@ -9,7 +9,8 @@
    (the same processes, run by run in turn, 60 rounds, with a 90 % interval of the
    ratio; goal: <= 10 % slower), the recording's bytes per evaluation, and how long
    after the result its file is finished (the optimiser takes the next run then: what a
-   study of runs one after another pays as well).
+   study of runs one after another pays as well) with the ratio of request to finished
+   file against the baseline's request to result.
 Each run starts once the one before is over: its result in, its file finished (polled
 every half millisecond: at the executor's 10 ms, the run after a recorded one started
 after an idle gap of up to 10 ms the baseline did not have, and cold: 1-3 ms slower).
@@ -120,6 +121,11 @@ def walls(runs: list) -> list:
     return [t for t, _ in runs]
 
 
+def cycles(runs: list, after: list) -> list:
+    """[s] request to finished file, run by run: what runs one after another take."""
+    return [t + f for (t, _), f in zip(runs, after)]
+
+
 def interval(a: list, b: list, draws: int = 1000) -> tuple:
     """90 % interval of median(a) / median(b) - 1 for runs taken in rounds (a[i] and b[i]
     in round i), by resampling the rounds (seeded)."""
@@ -189,6 +195,8 @@ def main() -> None:
                     runs[way].append(probe.run(f'rec-{record}-{stream}-{i}', 'global'))
                     after[way].append(probe.finished_after)
         base = statistics.median(t for t, _ in runs['not recorded (the baseline)'])
+        cycle_base = statistics.median(cycles(runs['not recorded (the baseline)'],
+                                              after['not recorded (the baseline)']))
         for way, got in runs.items():
             t, r = statistics.median(t for t, _ in got), got[-1][1]
             if not r.recording:
@@ -199,7 +207,8 @@ def main() -> None:
                   f'({low * 100:+.1f} to {high * 100:+.1f} %; goal <= +10 %); '
                   f'{os.path.getsize(r.recording) / r.evaluations:7.0f} bytes per evaluation;'
                   f'\n  {"":42s}  file finished {statistics.median(after[way]) * 1e3:.1f} ms '
-                  f'after the result')
+                  f'after the result; request to finished file '
+                  f'{(statistics.median(cycles(got, after[way])) / cycle_base - 1) * 100:+.1f} %')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()

@@ -41,8 +41,7 @@ class DynamicsNode(Node):
         self._stream = declare(self, 'stream_joint_states', True,
                                'publish every sample as sensor_msgs/JointState '
                                '(when someone subscribes)')
-        self._keep = declare(self, 'max_paths', 8, 'paths kept for candidates to name',
-                             1, 1000)
+        self._keep = declare(self, 'max_paths', 8, 'paths kept for candidates to name', 1, 1000)
         self._batch = declare(self, 'max_batch_samples', 200_000, 'designs x samples '
                               'evaluated at once, at most (bounds memory)', 1, 10 ** 9)
         self.name = self.get_fully_qualified_name()

@@ -1,11 +1,10 @@
 """optimizer_node: drives the link-length search through the ROS graph.
 
 Publishes design candidates on ``dimopt/candidates`` (in batches that several dynamics
-nodes share), collects ``dimopt/torque_profiles``, computes the objective from the torques
-it received and steps the core's search. Publishes ``dimopt/status`` while running and
+nodes share), collects ``dimopt/torque_profiles``, computes the objective from their
+torques and steps the core's search; publishes ``dimopt/status`` while running and
 ``dimopt/result`` (latched) at the end. A run starts on start-up (``autostart``) or on a
-``dimopt/run_request`` message; the path comes from ``dimopt/path``. With ``record`` each
-run is written to ``<bag_dir>/<run id>.mcap`` by the node's recorder process.
+``dimopt/run_request`` (path: ``dimopt/path``), recorded to ``<bag_dir>/<run id>.mcap``.
 """
 from __future__ import annotations
 
