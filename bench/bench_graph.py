@@ -7,13 +7,16 @@
    and in batches of 100;
 3. the same global run not recorded, recorded without and with the joint-state stream
    (the same processes, run by run in turn, 60 rounds, with a 90 % interval of the
-   ratio; goal: <= 10 % slower), the recording's bytes per evaluation, and how long
-   after the result its file is finished (the optimiser takes the next run then: what a
-   study of runs one after another pays as well) with the ratio of request to finished
-   file against the baseline's request to result.
-Each run starts once the one before is over: its result in, its file finished (polled
-every half millisecond: at the executor's 10 ms, the run after a recorded one started
-after an idle gap of up to 10 ms the baseline did not have, and cold: 1-3 ms slower).
+   ratio; goal: <= 10 % slower), the recording's bytes per evaluation, how long after
+   the result its file is finished, with the ratio of request to finished file against
+   the baseline's request to result; and, in the same rounds, 4 runs requested at once
+   (the optimiser takes each as soon as the one before has its result, while the
+   recorder finishes that one's file: what a study of runs one after another pays),
+   time a run from the first request to the last result.
+Each run (each group of 4) starts once the one before is over: its result in, its file
+finished (polled every half millisecond: at the executor's 10 ms, the run after a
+recorded one started after an idle gap of up to 10 ms the baseline did not have, and
+cold: 1-3 ms slower).
 Uses its own ROS_DOMAIN_ID (77 unless set). Run: make bench.
 """
 from __future__ import annotations
@@ -51,6 +54,7 @@ PATH = dict(start=[1.5, 0.0, 1.0], goal=[1.5, 1.0, 1.0], duration=1.0, samples=1
 WARM_UPS = itertools.count()
 REPEAT = 5
 ROUNDS = 60         # recorded or not, run by run in turn
+BACK_TO_BACK = 4    # runs requested at once, each round
 FILE_POLL = 0.0005  # [s] between looks at whether a run's file is finished
 
 
@@ -97,6 +101,21 @@ class Probe:
             self.spin_until(lambda: is_finished(result.recording), step=FILE_POLL)
         self.finished_after = time.perf_counter() - t0 - elapsed
         return elapsed, result
+
+    def back_to_back(self, run_ids: list, method: str) -> float:
+        """[s] a run of ``run_ids`` requested at once: first request to last result over
+        their number (the results are latched, one deep: the optimiser's runs go in
+        order, so the last one's says that all are over); then its file finished."""
+        t0 = time.perf_counter()
+        for run_id in run_ids:
+            self.request.publish(RunRequest(run_id=run_id, method=method, gravity=-1.0,
+                                            margin=-1.0))
+        self.spin_until(lambda: run_ids[-1] in self.results, step=FILE_POLL)
+        elapsed = (time.perf_counter() - t0) / len(run_ids)
+        last = self.results[run_ids[-1]]
+        if last.recording:
+            self.spin_until(lambda: is_finished(last.recording), step=FILE_POLL)
+        return elapsed
 
 
 @contextlib.contextmanager
@@ -187,28 +206,42 @@ def main() -> None:
                 'recorded, with the joint-state stream': (True, True)}
         runs: dict = {way: [] for way in ways}
         after: dict = {way: [] for way in ways}     # [s] result to finished file
+        group: dict = {way: [] for way in ways}     # [s] a run of runs requested at once
         with graph(probe, record=True, bag_dir=bags):
             for i in range(ROUNDS):          # the order turned round each round
-                for way, (record, stream) in list(ways.items())[::1 if i % 2 else -1]:
+                order = list(ways.items())[::1 if i % 2 else -1]
+                for way, (record, stream) in order + order[::-1]:
                     probe.set_parameter('optimizer_node', 'record', record)
                     probe.set_parameter('optimizer_node', 'record_joint_states', stream)
-                    runs[way].append(probe.run(f'rec-{record}-{stream}-{i}', 'global'))
-                    after[way].append(probe.finished_after)
-        base = statistics.median(t for t, _ in runs['not recorded (the baseline)'])
-        cycle_base = statistics.median(cycles(runs['not recorded (the baseline)'],
-                                              after['not recorded (the baseline)']))
+                    tag = f'rec-{record}-{stream}-{i}'
+                    if len(runs[way]) == i:
+                        runs[way].append(probe.run(tag, 'global'))
+                        after[way].append(probe.finished_after)
+                    else:
+                        group[way].append(probe.back_to_back(
+                            [f'{tag}-{k}' for k in range(BACK_TO_BACK)], 'global'))
+        baseline = 'not recorded (the baseline)'
+        base = statistics.median(walls(runs[baseline]))
+        cycle_base = statistics.median(cycles(runs[baseline], after[baseline]))
+        group_base = statistics.median(group[baseline])
         for way, got in runs.items():
-            t, r = statistics.median(t for t, _ in got), got[-1][1]
+            t, r = statistics.median(walls(got)), got[-1][1]
+            g = statistics.median(group[way])
             if not r.recording:
-                print(f'  {way:42s}: {t * 1e3:7.1f} ms')
+                print(f'  {way:42s}: {t * 1e3:7.1f} ms; {BACK_TO_BACK} requested at once: '
+                      f'{g * 1e3:.1f} ms a run')
                 continue
-            low, high = interval(walls(got), walls(runs['not recorded (the baseline)']))
+            low, high = interval(walls(got), walls(runs[baseline]))
+            g_low, g_high = interval(group[way], group[baseline])
             print(f'  {way:42s}: {t * 1e3:7.1f} ms, {(t / base - 1) * 100:+6.1f} % '
                   f'({low * 100:+.1f} to {high * 100:+.1f} %; goal <= +10 %); '
                   f'{os.path.getsize(r.recording) / r.evaluations:7.0f} bytes per evaluation;'
                   f'\n  {"":42s}  file finished {statistics.median(after[way]) * 1e3:.1f} ms '
                   f'after the result; request to finished file '
-                  f'{(statistics.median(cycles(got, after[way])) / cycle_base - 1) * 100:+.1f} %')
+                  f'{(statistics.median(cycles(got, after[way])) / cycle_base - 1) * 100:+.1f} %;'
+                  f'\n  {"":42s}  {BACK_TO_BACK} requested at once: {g * 1e3:.1f} ms a run, '
+                  f'{(g / group_base - 1) * 100:+.1f} % ({g_low * 100:+.1f} to '
+                  f'{g_high * 100:+.1f} %)')
     finally:
         probe.ex.shutdown()
         probe.node.destroy_node()

@@ -109,11 +109,16 @@ class RunSession:
         if self.recorder is not None:
             self._close({'outcome': 'interrupted', 'message': why})
 
-    def _close(self, outcome: dict) -> None:
+    def _close(self, outcome: dict, wait: bool = True) -> None:
+        """Finish the recording; unless ``wait``, the recorder finishes the file while
+        the node goes on (the next run), and an error is logged once it is known."""
+        def done(error: Optional[str]) -> None:
+            if error is not None:
+                self.log.error(f'run {self.run_id}: {error}')
         try:
-            self.recorder.close(self._outcome or outcome)
+            self.recorder.close(self._outcome or outcome, on_done=None if wait else done)
         except RecordingError as e:
-            self.log.error(f'run {self.run_id}: {e}')
+            done(str(e))
 
     # -- the worker -----------------------------------------------------------------
     def _send(self, key: str, msg) -> None:
@@ -188,6 +193,7 @@ class RunSession:
         self._status(state, problem, message)
         outcome = {
             'outcome': state, 'message': message,
+            'finished_ns': time.time_ns(),     # the run's end, not the file's
             'evaluations': problem.evaluations if problem else 0,
             'links': list(result.links) if result else None,
             'objective': result.objective if result else None,
@@ -201,7 +207,7 @@ class RunSession:
             self.path, result.history if result is not None else ()))
         if self.recorder is not None:
             self._drain()
-            self._close(self._outcome or outcome)
+            self._close(self._outcome or outcome, wait=False)    # not waited for
         # one line a run, once it is over (rclpy's logger costs 0.2 ms a line)
         self.log.info(f'run {self.run_id} ({s.get("method")} on path '
                       f'{path_msg.path_id if path_msg is not None else "-"}) {state}: {message}')

@@ -194,15 +194,19 @@ def test_recording_follows_the_rosbag2_conventions(recorded):
 
 def _kill_mid_run(procs, ros, sig, recorder_too: bool = False):
     """Kill the optimiser with ``sig`` mid-run (after its recorder process, with
-    SIGKILL, if ``recorder_too``); the recording's path and the evaluations seen."""
-    start_path(procs, samples=101)
+    SIGKILL, if ``recorder_too``); the recording's path and the evaluations seen. The
+    recorder process takes a run's frames every half second while it runs, or once a
+    quarter of its ring has come: for ``recorder_too``, profiles of 500 kB (N = 2001)
+    are that much every 8 evaluations, well before the run's end, however fast the
+    machine."""
+    start_path(procs, samples=2001 if recorder_too else 101)
     procs.start('dynamics_node', 'dyn')
     victim = procs.start('optimizer_node', 'optimizer_node', method='dfp')
     loop = Loop(ros)
     loop.start('killed')
     ros.spin_until(lambda: loop.evaluations('killed') >= 60, what='60 evaluations')
     path = str(procs.tmp / 'bags' / 'killed.mcap')
-    if recorder_too:       # once it wrote chunks (it runs at a lower priority)
+    if recorder_too:       # once it wrote chunks
         ros.spin_until(lambda: os.path.getsize(path) > 500_000, what='chunks on disk')
         recorder, = _children(victim.pid)
         os.kill(recorder, signal.SIGKILL)
@@ -683,6 +687,51 @@ def test_the_recorder_process_finishes_open_files_and_may_be_replaced(tmp_path):
         assert len(_file_messages(str(tmp_path / 'next.mcap'))) == 10 * 33
     finally:
         process.close()
+
+
+def test_a_recording_closed_without_waiting_reports_once_its_file_is_finished(tmp_path):
+    """The node goes on with its next run while the process finishes the file of the one
+    before (close with ``on_done``): ``on_done`` is called once, with None once the file
+    is finished, or with the error; the writer in one process keeps that interface."""
+    import threading
+    from dimopt_ros.recording.reader import is_finished
+    from dimopt_ros.recording.service import RecorderProcess
+    profiles = _profiles_cdr(20)
+    answers: list = []
+    done = threading.Event()
+
+    def on_done(error) -> None:
+        answers.append((error, is_finished(path)))
+        done.set()
+    process = RecorderProcess()
+    try:
+        for k in range(3):          # one after another, none waited for
+            path = str(tmp_path / f'run{k}.mcap')
+            rec = process.open(path, {'run_id': f'run{k}'})
+            _record_a_run(rec, profiles)
+            done.clear()
+            rec.close({'outcome': 'finished'}, on_done=on_done)
+            assert done.wait(WAIT)
+        assert answers == [(None, True)] * 3
+        rec = process.open(str(tmp_path / 'killed.mcap'), {'run_id': 'killed'})
+        _record_a_run(rec, profiles)
+        os.kill(process.pid, signal.SIGKILL)
+        done.clear()
+        try:
+            rec.close({'outcome': 'finished'}, on_done=on_done)
+            assert done.wait(WAIT)      # the process's end: the error comes to on_done
+            error = answers[-1][0]
+        except RecordingError as e:     # or its end was known already: at once
+            error = str(e)
+        assert 'killed.mcap' in error and 'recorder process' in error
+    finally:
+        process.close()
+    for k in range(3):
+        assert len(_file_messages(str(tmp_path / f'run{k}.mcap'))) == 20 * 33
+    got = []
+    RunRecorder(str(tmp_path / 'thread.mcap'), {'run_id': 'thread'}).close(
+        {'outcome': 'finished'}, on_done=got.append)
+    assert got == [None] and is_finished(str(tmp_path / 'thread.mcap'))
 
 
 def test_the_recorder_process_keeps_out_of_the_loops_way_unless_behind():

@@ -6,7 +6,7 @@ nice 10 they were queued behind it, or behind their waker: 0.1 ms more per DDS h
 of a run). SCHED_IDLE gets almost no CPU on a busy machine, so the process runs at nice
 :data:`NICE` otherwise: from its start until the first message on time, once it falls
 :data:`BEHIND` seconds behind the messages it is given (until it has caught up), to
-finish a file (the loop waits for that) and once the pipe has ended (the node waits for
+finish a file (someone may wait for it) and once the pipe has ended (the node waits for
 it to exit). Leaving SCHED_IDLE
 needs CAP_SYS_NICE or an RLIMIT_NICE that allows the nice value; without either, the
 process keeps nice :data:`NICE` throughout.

@@ -1,18 +1,22 @@
 """A ring of shared memory from the optimiser node to its recorder process: a byte stream.
 
 The node's threads write their frames into it themselves, a copy each and no system
-call; the process takes what is there when the node wakes it: once a chunk's worth of
-bytes (:data:`WAKE_EVERY`) has come since the last wake-up, for a frame that cannot wait
-(a recording opened or closed), when the ring is full; and at the latest every
-:data:`LOOK` seconds. It reads through :class:`RingReader`, a raw stream for
+call; the process takes what is there when the node wakes it: for a frame that cannot
+wait (a recording opened or closed), once a quarter of the ring (:data:`WAKE_EVERY`,
+4 MiB) has come since the last wake-up (so that it catches up before the ring is full
+and the loop waits for it), when the ring is full; and at the latest every :data:`LOOK`
+seconds. It reads through :class:`RingReader`, a raw stream for
 :class:`io.BufferedReader`.
 
-Why so few wake-ups: on the 2-vCPU guest this project is measured on, every wake-up of
-another thread while the loop runs costs the loop's run, whatever the thread does then
-(a thread of the optimiser waking every 4 ms for 10 us made a run 4 ms slower, +10 %).
-Through a pipe, the node's pipe thread woke every 5 ms to write what was queued, and the
-process with it. What a SIGKILL of both processes can lose is what it could before: a
-chunk's worth, in the ring instead of in the open chunk.
+Why so few wake-ups: on the 2-vCPU guest this project is measured on, whatever another
+process does while the loop runs costs the loop's run: a thread of the optimiser waking
+every 4 ms for 10 us made a run 4 ms slower (+10 %), and each millisecond of the
+recorder's work about 0.2 ms. So a run shorter than :data:`LOOK`, with less than
+:data:`WAKE_EVERY` of frames, is recorded once it is over: its opening and closing wake
+the process, nothing in between (a run of the benchmark, 2.5 MB of frames in 50 ms, is
+not woken for). A longer run is taken every :data:`LOOK` seconds (or 4 MiB) while it
+runs. What a SIGKILL of both processes (or a crash of the machine) can lose is what came
+in the last :data:`LOOK` seconds; a SIGKILL of the node alone loses nothing it wrote.
 
 The memory is a memfd (a temporary file elsewhere) that the process inherits. Two
 positions count the bytes written and read since the start, each written by one side
@@ -37,7 +41,7 @@ import time
 from typing import Callable
 
 SIZE = 16 << 20         # bytes: six runs of the loop (2.5 MB each), or a profile 600 times
-WAKE_EVERY = 256 * 1024  # bytes written between two wake-ups of the reader: a chunk's worth
+WAKE_EVERY = SIZE // 4  # bytes written between two wake-ups of the reader, at most
 LOOK = 0.5              # [s] at most between the reader's looks (it keeps up: priority.py)
 WAIT = 0.0005           # [s] between the writer's looks while the ring is full
 # The positions, through a memoryview of 8-byte items: one aligned load or store each.

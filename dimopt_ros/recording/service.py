@@ -4,17 +4,20 @@ In the node, a run's recorder (:class:`RemoteRecorder`, the interface of
 :class:`~dimopt_ros.recording.writer.RunRecorder`) writes each message's frame into a
 ring of shared memory (:mod:`~dimopt_ros.recording.ring`), from the thread that records
 it; this process (``python -m dimopt_ros.recording.service``, out of the loop's way: see
-:mod:`~dimopt_ros.recording.priority`) takes what is there when woken (once a chunk's
-worth has come, and for the opening and closing of a recording) and records with a
-``RunRecorder``. Written by a thread of the optimiser, the recording took
-15-30 % of the loop's run time with the joint-state stream: building, compressing and
-writing 6 MB a run took the GIL from the loop's threads, and a share of the two cores at
-the loop's priority.
+:mod:`~dimopt_ros.recording.priority`) takes what is there when woken (for the opening
+and closing of a recording; during a run only every half second: the ring's
+:data:`~dimopt_ros.recording.ring.LOOK`) and records with a ``RunRecorder``. Written
+by a thread of the optimiser, the recording took 15-30 % of the loop's run time with the
+joint-state stream: building, compressing and writing 6 MB a run took the GIL from the
+loop's threads, and a share of the two cores at the loop's priority.
 
 Frames: a header (:data:`FRAME`: kind, recorder id, channel id, the channel whose last
 message is this frame's profile (streams), stamp [ns], payload length) and the payload.
 Only closing a recording is answered, on the process's stdout (``{"recorder": id,
-"error": null or text}``, a JSON line): errors of opening or writing are reported then.
+"error": null or text}``, a JSON line), once the file is finished: errors of opening or
+writing are reported then. The node does not wait for that answer between runs
+(:meth:`RemoteRecorder.close` with ``on_done``): the next run starts while the process
+finishes the file of the one before.
 
 If the node ends without closing its recordings, even by SIGKILL, its end of the pipe to
 the process's stdin closes: the process takes what is left in the ring and finishes every
@@ -34,7 +37,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Optional
+from typing import Callable, Optional
 
 from rclpy.serialization import serialize_message
 
@@ -117,6 +120,7 @@ class _Pipe:
         os.set_blocking(self.proc.stdin.fileno(), False)     # wake-ups never wait
         self._answered = threading.Condition()
         self._replies: dict = {}
+        self._callbacks: dict = {}    # recorder id -> (what, callback): not waited for
         self.dead = self._closing = False
         threading.Thread(target=self._read_replies, daemon=True,
                          name='recorder replies').start()
@@ -132,8 +136,8 @@ class _Pipe:
     def send_many(self, frames: list, urgent: bool = False) -> bool:
         """Write frames ``(kind, rid, cid, ref, stamp, payload)`` into the ring, in order,
         with one copy: another thread's frames may come between two calls, never inside
-        one. ``urgent``: the process is woken to take them at once (else once a chunk's
-        worth has come: :mod:`~dimopt_ros.recording.ring`)."""
+        one. ``urgent``: the process is woken to take them at once (else when it looks:
+        :mod:`~dimopt_ros.recording.ring`)."""
         if self.dead or self._closing:
             return False
         pack = FRAME.pack
@@ -158,12 +162,31 @@ class _Pipe:
             except ValueError:
                 continue
             with self._answered:
-                self._replies[reply['recorder']] = reply.get('error')
-                self._answered.notify_all()
+                waiting = self._callbacks.pop(reply['recorder'], None)
+                if waiting is None:
+                    self._replies[reply['recorder']] = reply.get('error')
+                    self._answered.notify_all()
+            if waiting is not None:
+                waiting[1](reply.get('error'))
         self.dead = True
+        ended = f'the recorder process ended (exit {self.proc.wait()})'
         with self._answered:
-            self._replies[None] = f'the recorder process ended (exit {self.proc.wait()})'
+            self._replies[None] = ended
             self._answered.notify_all()
+            waiting, self._callbacks = list(self._callbacks.values()), {}
+        for what, callback in waiting:
+            callback(f'{what}: {ended}')
+
+    def on_reply(self, rid: int, what: str,
+                 callback: Optional[Callable[[Optional[str]], None]]) -> None:
+        """The answer to closing recorder ``rid`` (``what``: the recording) goes to
+        ``callback`` (its error, or None), from the thread that reads the answers,
+        instead of to :meth:`reply`; or to :meth:`reply` again (``callback`` None)."""
+        with self._answered:
+            if callback is None:
+                self._callbacks.pop(rid, None)
+            else:
+                self._callbacks[rid] = (what, callback)
 
     def reply(self, rid: int, what: str) -> None:
         """Wait for the answer to closing recorder ``rid``; RecordingError if it is an
@@ -280,20 +303,37 @@ class RemoteRecorder:
         except Exception as e:      # noqa: BLE001 - the loop goes on; close() says it
             self._error = self._error or e
 
-    def close(self, outcome: Optional[dict] = None) -> None:
+    def close(self, outcome: Optional[dict] = None,
+              on_done: Optional[Callable[[Optional[str]], None]] = None) -> None:
+        """Finish the recording: wait until the process has finished the file, raising
+        RecordingError if it failed; or, with ``on_done``, return at once (the node goes
+        on with the next run while the process writes this one) and call
+        ``on_done(error or None)`` from another thread once the file is finished.
+        RecordingError at once, either way, if the process is known to have ended."""
         with self._lock:
             if self.closed:
                 return
             self.closed = True
+        what = f'recording to {self.path}'
+        if on_done is not None:        # before the closing: its answer may come at once
+            self._process.on_reply(self._rid, what,
+                                   lambda error: on_done(error or self._failed()))
         sent = self._process.send(CLOSE, self._rid, 0, 0, 0, json.dumps(
             outcome or {'outcome': 'unknown'}, default=str).encode('utf-8'), urgent=True)
         if not sent or self._lost:
-            raise RecordingError(f'recording to {self.path} failed: the recorder process '
-                                 'ended during the run')
-        self._process.reply(self._rid, f'recording to {self.path}')
-        if self._error is not None:
-            raise RecordingError(f'recording to {self.path}: a message was not recorded: '
-                                 f'{type(self._error).__name__}: {self._error}')
+            self._process.on_reply(self._rid, what, None)
+            raise RecordingError(f'{what} failed: the recorder process ended during the run')
+        if on_done is None:
+            self._process.reply(self._rid, what)
+            if self._failed() is not None:
+                raise RecordingError(self._failed())
+
+    def _failed(self) -> Optional[str]:
+        """What went wrong on this side: the first message that was not recorded."""
+        if self._error is None:
+            return None
+        return (f'recording to {self.path}: a message was not recorded: '
+                f'{type(self._error).__name__}: {self._error}')
 
     def __enter__(self) -> 'RemoteRecorder':
         return self

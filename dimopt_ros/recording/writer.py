@@ -334,9 +334,19 @@ class RunRecorder:
         with self._lock:
             return {t: self._counts[c[0]] for t, c in self._channels.items()}
 
-    def close(self, outcome: Optional[dict] = None) -> None:
+    def close(self, outcome: Optional[dict] = None, on_done=None) -> None:
         """Write what is queued, then finish the file: outcome metadata, rosbag2
-        metadata, summary and footer."""
+        metadata, summary and footer; RecordingError if the recording failed, or, with
+        ``on_done``, ``on_done(error or None)`` (the interface of
+        :meth:`~dimopt_ros.recording.service.RemoteRecorder.close`; here it waits)."""
+        if on_done is not None:
+            try:
+                self.close(outcome)
+            except RecordingError as e:
+                on_done(str(e))
+            else:
+                on_done(None)
+            return
         with self._closing:
             if self.closed:
                 return
