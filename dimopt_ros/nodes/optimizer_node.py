@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import queue
 import sys
-import threading
 import time
 import uuid
 from collections import Counter
@@ -27,7 +26,7 @@ from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
 from ..params import declare, values
 from ..recording.service import RecorderProcess
 from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
-from .runner import Lane, run_node, take_queued
+from .runner import Lane, run_node, serve_jobs, take_queued
 
 
 class OptimizerNode(Node):
@@ -42,7 +41,7 @@ class OptimizerNode(Node):
         self._handshake = Handshake()      # pings the dynamics nodes before each run
         self._recorders = RecorderProcess(start=self.get_parameter('record').value)
         self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
-        threading.Thread(target=self._work, daemon=True).start()
+        serve_jobs(self, self._queue, self._run)
         self._pubs = {k: self.create_publisher(*TOPICS[k])
                       for k in ('candidates', 'status', 'result')}
         self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
@@ -95,10 +94,6 @@ class OptimizerNode(Node):
         except queue.Full:
             return False
         return True
-
-    def _work(self) -> None:
-        while True:
-            self._run(*self._queue.get())
 
     def _evaluators(self) -> list:
         return dynamics_nodes(self, self.topics['candidates'], self.topics['profiles'])

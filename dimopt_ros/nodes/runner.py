@@ -1,6 +1,7 @@
 """The one ``main()`` of every node: Jazzy's shape, plus ``--help``.
 
-``rclpy.init()``; spin; KeyboardInterrupt and ExternalShutdownException end quietly;
+``rclpy.init()``; spin (until the context is shut down, looked at every :data:`SPIN_LOOK`
+seconds); KeyboardInterrupt and ExternalShutdownException end quietly;
 ``finally: destroy_node(); rclpy.try_shutdown()``, further SIGINTs ignored. ``--help``
 (before ``--ros-args``) prints the node's description and exits 0 without starting ROS.
 """
@@ -20,6 +21,14 @@ from rclpy.node import Node
 
 from ..core.errors import DimoptError
 
+# [s] the longest the executor waits before it looks whether the context is shut down.
+# Executor.spin() waits with no timeout, and can miss a SIGTERM's shutdown: seen once in a
+# fresh clone's tests, the optimiser still waiting in the executor 60 s after SIGTERM (the
+# context shut down: its worker thread had died of "publisher's context is invalid"; the
+# wake-up of the shutdown taken, it seems, by a wait that returned just before). A look a
+# second costs nothing measurable.
+SPIN_LOOK = 1.0
+
 
 def run_node(name: str, make: Callable[[], Node], doc: str,
              args: Optional[Sequence[str]] = None) -> int:
@@ -36,7 +45,8 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
         node = make()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_LOOK)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except DimoptError as e:
@@ -50,6 +60,25 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def serve_jobs(node: Node, jobs, run: Callable) -> threading.Thread:
+    """A daemon thread calling ``run(*job)`` for each job taken from the queue ``jobs``,
+    one after another. Once the node's context is shut down (Ctrl-C, SIGTERM), a job's
+    exception ends the thread quietly: its publishes fail then ("publisher's context is
+    invalid"), while the main thread cleans up."""
+    def serve() -> None:
+        while True:
+            job = jobs.get()
+            try:
+                run(*job)
+            except Exception:
+                if node.context.ok():
+                    raise
+                return
+    thread = threading.Thread(target=serve, daemon=True, name=f'{node.get_name()} jobs')
+    thread.start()
+    return thread
 
 
 def use_dds_profile() -> Optional[str]:
