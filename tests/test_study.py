@@ -115,4 +115,8 @@ def test_sweep_through_the_graph_equals_in_process(tmp_path):
             assert abs(g[k][a] - row[a]) <= 1e-6, (k, a)
         counts = g[k]['evaluations_per_node']
         assert len(counts) == 2 and min(counts.values()) > 0, counts
-    assert len(glob.glob(str(graph / 'bags' / '*.mcap'))) == 5
+    bags = glob.glob(str(graph / 'bags' / '*.mcap'))
+    # the optimiser takes a case's run while the recorder finishes the file of the one
+    # before: every file is finished once the sweep is over (its nodes stopped)
+    from dimopt_ros.recording.reader import is_finished
+    assert len(bags) == 5 and all(is_finished(b) for b in bags)
