@@ -9,7 +9,7 @@ VENV_ABS := $(abspath $(VENV))
 PY := $(VENV_ABS)/bin/python
 BUILD := build
 STAMPS := $(VENV_ABS)/.dimopt
-MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml
+MSG_SOURCES := $(wildcard msg_defs/msg/*.msg) $(wildcard msg_defs/action/*.action) msg_defs/CMakeLists.txt msg_defs/package.xml
 ROS_ENV := AMENT_PREFIX_PATH=$(VENV_ABS) CMAKE_PREFIX_PATH=$(VENV_ABS) PATH=$(VENV_ABS)/bin:$$PATH
 GENERATOR := $(if $(shell command -v ninja 2>/dev/null),-G Ninja,)
 
@@ -63,7 +63,9 @@ demo: setup
 
 bench: setup
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_search.py
 	$(DISCOVERY) $(PY) bench/bench_graph.py
+	$(DISCOVERY) $(PY) bench/bench_scaling.py
 	$(DISCOVERY) $(PY) bench/bench_study.py
 
 clean:

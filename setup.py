@@ -18,9 +18,13 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/launch', glob('launch/*.launch.py')),
-        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml') + glob('config/*.xml')
+         + glob('config/*.rviz') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
+    # colcon test runs pytest for a package that declares it here
+    tests_require=['pytest'],
+    extras_require={'test': ['pytest', 'hypothesis']},
     zip_safe=True,
     maintainer='dimopt_ros developers',
     maintainer_email='dimopt@example.org',

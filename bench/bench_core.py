@@ -1,20 +1,25 @@
 """Benchmark of the numerical core; prints ratios against a baseline run in this process.
 
 1. samples/s of the vectorised Newton-Euler vs a Python loop over pinocchio.rnea on the
-   same arm and joint trajectory (N = 1000); goal >= 10x. Also the whole evaluation
-   (reach checks + IK + dynamics) both ways, with and without the exact gradient.
+   same arm and joint trajectory (N = 1000, with a payload); goal >= 10x. Also the whole
+   evaluation (reach checks + IK + dynamics) both ways, without (goal >= 5x) and with the
+   exact gradient (goal >= 2x); then the same in a fresh process with the C allocator's
+   defaults (DIMOPT_MALLOC_TUNING=0, see dimopt_ros.core.evaluate.tune_allocator).
 2. wall time of one default (global) optimisation on a paper-like case (N = 100; goal
    <= 20 ms) and the evaluation counts and times of dfp, slsqp and global.
-Run: make bench (or .venv/bin/python bench/bench_core.py).
+Run: make bench (or .venv/bin/python bench/bench_core.py; --kernel for part 1 only).
 """
 from __future__ import annotations
 
+import os
 import statistics
+import subprocess
+import sys
 import time
 
 from dimopt_ros.core.case import Case
 from dimopt_ros.core.dynamics import newton_euler
-from dimopt_ros.core.evaluate import Material, evaluate
+from dimopt_ros.core.evaluate import ALLOCATOR_ENV, ALLOCATOR_TUNED, Material, evaluate
 from dimopt_ros.core.kinematics import inverse_kinematics, path_geometry
 from dimopt_ros.core.pinocchio_backend import rnea_torques
 from dimopt_ros.core.search import SearchSettings
@@ -30,36 +35,48 @@ def best_time(fn, repeat: int) -> float:
     return min(times)
 
 
-def main() -> None:
+def kernel() -> None:
     links = [1.0, 1.0, 0.9]
-    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=1000))
-    mat = Material(gravity=9.81)
-    n = path.samples
+    path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=999))
+    mat = Material(gravity=9.81, payload_mass=0.5, payload_inertia=(1e-3, 2e-3, 2e-3))
+    n = path.samples      # 999 instants and the knot at T/2 twice: 1000 rows
     # 1a. inverse dynamics alone, on the same joint trajectory (q, qd, qdd from the IK)
     a1, a2, a3 = links
     geo = path_geometry(path)
-    motion = inverse_kinematics(geo, path.positions[:, 2], path.velocities[:, 2],
-                                path.accelerations[:, 2], a1, a2, a3, mat.elbow)
+    motion = inverse_kinematics(geo, geo.z, geo.zd, geo.zdd, a1, a2, a3, mat.elbow)
     ev = evaluate(path, links, mat)
     arm = mat.arm(links)
-    ne = best_time(lambda: newton_euler(motion, a1, a2, a3, mat.mass_per_length,
-                                        mat.radius, mat.gravity), 50)
+    ne = best_time(lambda: newton_euler(motion, a1, a2, a3, mat.mass_per_length, mat.radius,
+                                        mat.gravity, mat.payload_mass, mat.payload_inertia),
+                   50)
     loop = best_time(lambda: rnea_torques(arm, ev.q[0], ev.qd[0], ev.qdd[0]), 10)
-    print(f'inverse dynamics, N = {n} samples of one joint trajectory (best of several runs)')
+    print(f'inverse dynamics, N = {n} rows of one joint trajectory (best of several runs; '
+          f'allocator tuned: {ALLOCATOR_TUNED})')
     print(f'  Python loop over pinocchio.rnea (baseline): {n / loop:10.0f} samples/s')
     print(f'  vectorised Newton-Euler                   : {n / ne:10.0f} samples/s   '
           f'ratio {loop / ne:6.1f}x (goal >= 10x)')
     # 1b. the whole evaluation: IK + dynamics + checks, both ways (the IK is the same
     # vectorised code in both, so this ratio is bounded by its share)
-    ours = best_time(lambda: evaluate(path, links, mat), 20)
-    grad = best_time(lambda: evaluate(path, links, mat, gradient=True), 10)
-    base = best_time(lambda: evaluate(path, links, mat, backend='pinocchio'), 5)
+    ours = best_time(lambda: evaluate(path, links, mat), 50)
+    grad = best_time(lambda: evaluate(path, links, mat, gradient=True), 50)
+    base = best_time(lambda: evaluate(path, links, mat, backend='pinocchio'), 10)
     print('whole evaluation (reach checks, IK, dynamics), same arm and path')
     print(f'  IK + pinocchio.rnea loop (baseline)       : {n / base:10.0f} samples/s')
     print(f'  IK + vectorised Newton-Euler              : {n / ours:10.0f} samples/s   '
-          f'ratio {base / ours:6.1f}x')
+          f'ratio {base / ours:6.1f}x (goal >= 5x)')
     print(f'  the same, with the exact d/da             : {n / grad:10.0f} samples/s   '
-          f'ratio {base / grad:6.1f}x')
+          f'ratio {base / grad:6.1f}x (goal >= 2x)')
+
+
+def main() -> None:
+    kernel()
+    if ALLOCATOR_TUNED:
+        print(f'\nthe same with the C allocator\'s defaults ({ALLOCATOR_ENV}=0, fresh process):',
+              flush=True)
+        subprocess.run([sys.executable, __file__, '--kernel'], check=True,
+                       env={**os.environ, ALLOCATOR_ENV: '0'})
+    if '--kernel' in sys.argv:
+        return
 
     spec = PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=100)
     print('\none optimisation, paper-like case (N = 100, a1 = 1, no gravity)')

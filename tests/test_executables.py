@@ -6,10 +6,9 @@ import subprocess
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
-from dimopt_msgs.msg import CartesianPath
 
 from conftest import executable
-from dimopt_ros.interfaces import LATCHED_QOS, TOPIC_PATH
+from dimopt_ros.wire import topics as T
 
 NODES = ['trajectory_node', 'dynamics_node', 'optimizer_node']
 
@@ -34,10 +33,10 @@ def test_executable_resolves_and_prints_help(exe):
 def test_trajectory_node_starts_and_publishes(procs, ros):
     node = ros.node('probe')
     got = []
-    node.create_subscription(CartesianPath, TOPIC_PATH, got.append, LATCHED_QOS)
+    node.create_subscription(T.PATH.type, T.PATH.name, got.append, T.PATH.qos)
     procs.start('trajectory_node', 'trajectory_node', samples=11)
     ros.spin_until(lambda: got, what='the path of trajectory_node')
-    assert len(got[0].times) == 11 and got[0].path_id
+    assert len(got[0].times) == 12 and got[0].path_id      # 11 instants, the knot twice
 
 
 @pytest.mark.parametrize('exe', ['dynamics_node', 'optimizer_node'])
@@ -46,6 +45,7 @@ def test_node_keeps_running_until_interrupted(procs, ros, exe):
     probe = ros.node('probe')
     ros.spin_until(lambda: exe in probe.get_node_names(), what=f'{exe} to appear')
     assert p.poll() is None
+    procs.expected_dead.add(exe)
     procs.stop_all()
     assert p.returncode == 0, procs.log(exe)
 
@@ -54,7 +54,7 @@ def test_the_nodes_take_the_packaged_fast_dds_profile_unless_one_is_set(monkeypa
     """run_node() points Fast DDS at config/fastdds_profiles.xml (installed in the
     package's share/) and asks for synchronous publication, only if the RMW is Fast DDS
     and the user set neither."""
-    from dimopt_ros.nodes.runner import use_dds_profile
+    from dimopt_ros.nodes.main import use_dds_profile
     for key in ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
                 'RMW_IMPLEMENTATION', 'RMW_FASTRTPS_PUBLICATION_MODE'):
         monkeypatch.delenv(key, raising=False)
@@ -91,3 +91,34 @@ def test_fast_dds_takes_the_profile_a_node_process_gets(procs, ros):
     procs.start('dynamics_node', 'dyn_profile')
     ros.spin_until(lambda: big_segments() - before, timeout=30.0,
                    what='a 4 MiB shared-memory segment of the new dynamics node')
+
+
+def test_a_bad_parameter_at_start_up_is_one_line_and_exit_2(procs):
+    for exe, params, needle in (
+            ('trajectory_node', {'duration': 1e-300}, 'duration'),
+            ('dynamics_node', {'memory_mb': -1.0}, 'memory_mb'),
+            ('optimizer_node', {'margin': 0.7}, 'margin'),
+            ('optimizer_node', {'method': 'globl'}, 'method')):
+        name = f'{exe}_{needle}'
+        procs.expected_dead.add(name)
+        p = procs.start(exe, name, **params)
+        assert p.wait(timeout=60) == 2, procs.log(name)
+        last = procs.log(name).strip().splitlines()[-1]
+        assert last.startswith(f'{exe}: error:') and needle in last, last
+
+
+def test_the_launch_file_reads_its_arguments_as_ros_does():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        'design_loop', os.path.join(os.path.dirname(os.path.dirname(__file__)), 'launch',
+                                    'design_loop.launch.py'))
+    launch = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(launch)
+    except ImportError as e:           # launch / launch_ros: not on PyPI
+        pytest.skip(f'launch is not installed here ({e})')
+    for text, value in (('True', True), ('true', True), ('TRUE', True), ('1', True),
+                        ('False', False), ('no', False)):
+        assert launch.ros_bool('autostart', text) is value
+    with pytest.raises(ValueError, match='autostart'):
+        launch.ros_bool('autostart', 'maybe')

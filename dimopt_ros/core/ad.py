@@ -1,124 +1,86 @@
-"""Forward-mode automatic differentiation over numpy arrays (dual numbers).
+"""Exact derivatives with respect to the link lengths: dual numbers carried as complex.
 
-A :class:`Dual` holds a value array ``v`` and its derivatives ``d`` with respect to P
-parameters, stored on a trailing axis: ``d.shape == v.shape + (P,)``. Arithmetic
-broadcasts like numpy, so the vectorised kinematics and dynamics run unchanged on floats,
-arrays or duals; the derivatives are exact (chain rule), not finite differences.
-The functions below (``sin``, ``sqrt`` ...) accept any of those.
+Forward-mode differentiation propagates, with every quantity x, its derivative x' along
+one direction of the design space: (x, x') (y, y') = (x y, x' y + x y'). A complex number
+x + i h x' with a tiny step h does exactly that: the product is
+x y - h^2 x' y' + i h (x' y + x y'), and with h = ``STEP`` = 2^-330 (about 5e-100) the
+term h^2 x' y' (about 2e-199 x' y') lies far below the rounding of x y, so numpy's complex
+arithmetic is dual arithmetic to the last bit that matters (sums, products and quotients
+alike; the derivative is never a difference of two values, so there is no truncation or
+cancellation error as in finite differences, and h, a power of two, scales exactly).
+This is the complex-step derivative taken to its limit; it is exact for the operations
+the kernel uses: + - * / on any values, and the square root of a positive value through
+:func:`sqrt` (the dual rule). Clipping looks at the real part (:func:`clip`); angles are
+taken from the real parts (:func:`primal`) and need no derivatives.
+
+Why complex and not a class of duals: one numpy call on complex arrays does the value
+and the derivative together, where a dual class needs three or four calls and a Python
+method per operation; with the gradient an evaluation takes about 2.4 times one
+without, instead of 6 (bench/bench_core.py).
+
+The three directions (d/da1, d/da2, d/da3) are three copies of the batch: for D designs
+the kernel runs on 3 D complex "designs", row j D + i being design i with a_(j+1)
+perturbed by i h (:func:`seed`). Every array of the kernel is then (3 D, N) or (3 D, 1) or
+a path constant (N,), one numpy call serves the value and all three derivatives, and the
+same kinematics and dynamics code runs on float arrays (values only) or on complex ones.
 """
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
+
+DIRECTIONS = 3     # the link lengths a1, a2, a3
+STEP = 2.0 ** -330  # the imaginary step h (about 4.6e-100; a power of 2: exact scaling)
 
 
-class Dual:
-    """A value and its exact derivatives with respect to P parameters."""
-
-    __slots__ = ('v', 'd')
-    __array_priority__ = 1000
-
-    def __init__(self, v, d) -> None:
-        self.v = v if type(v) is np.ndarray else np.asarray(v, dtype=float)
-        self.d = d if type(d) is np.ndarray else np.asarray(d, dtype=float)
-
-    @classmethod
-    def variable(cls, v, index: int, count: int) -> 'Dual':
-        """The parameter number ``index`` of ``count``, with value ``v``."""
-        v = np.asarray(v, dtype=float)
-        d = np.zeros(v.shape + (count,))
-        d[..., index] = 1.0
-        return cls(v, d)
-
-    def __neg__(self) -> 'Dual':
-        return _dual(-self.v, -self.d)
-
-    def __add__(self, other) -> 'Dual':
-        if type(other) is Dual:
-            return _dual(self.v + other.v, self.d + other.d)
-        v = self.v + other
-        if v.shape == self.v.shape:
-            return _dual(v, self.d)
-        return _dual(v, np.broadcast_to(self.d, v.shape + self.d.shape[-1:]))
-
-    __radd__ = __add__
-
-    def __sub__(self, other) -> 'Dual':
-        if type(other) is Dual:
-            return _dual(self.v - other.v, self.d - other.d)
-        return self + (-other)
-
-    def __rsub__(self, other) -> 'Dual':
-        return (-self) + other
-
-    def __mul__(self, other) -> 'Dual':
-        if type(other) is Dual:
-            return _dual(self.v * other.v,
-                         self.d * other.v[..., None] + self.v[..., None] * other.d)
-        if type(other) is float or type(other) is int:
-            return _dual(self.v * other, self.d * other)
-        o = np.asarray(other)
-        return _dual(self.v * o, self.d * o[..., None])
-
-    __rmul__ = __mul__
-
-    def __truediv__(self, other) -> 'Dual':
-        if type(other) is Dual:
-            inv = 1.0 / other.v
-            v = self.v * inv
-            return _dual(v, (self.d - v[..., None] * other.d) * inv[..., None])
-        o = np.asarray(other)
-        return _dual(self.v / o, self.d / o[..., None])
-
-    def __rtruediv__(self, other) -> 'Dual':
-        inv = 1.0 / self.v
-        v = np.asarray(other) * inv
-        return _dual(v, -self.d * (v * inv)[..., None])
+def seed(links: NDArray[np.float64]) -> tuple:
+    """Complex columns ``(a1, a2, a3)``, each (3 D, 1), of D designs ``links`` (D, 3):
+    copy j carries the derivative direction d/da_(j+1)."""
+    D = links.shape[0]
+    cols = np.tile(links, (DIRECTIONS, 1)).astype(complex)
+    for j in range(DIRECTIONS):
+        cols[j * D:(j + 1) * D, j] += 1j * STEP
+    return tuple(cols[:, j:j + 1] for j in range(DIRECTIONS))
 
 
-def _dual(v, d) -> Dual:
-    """A dual from arrays already of the right types (no checks: internal use)."""
-    out = Dual.__new__(Dual)
-    out.v = v
-    out.d = d
+def primal(x):
+    """The values: ``x`` itself if real, else the real part of its first copy (the first
+    third of the rows of a batch array; a path constant (N,) has no copies)."""
+    if not np.iscomplexobj(x):
+        return x
+    x = np.asarray(x)
+    if x.ndim < 2:
+        return x.real
+    return x.real[:x.shape[0] // DIRECTIONS]
+
+
+def jacobian(comps, D: int, N: int) -> NDArray[np.float64]:
+    """The derivatives of batch quantities ``comps`` (K of them, each (3 D, N) or
+    broadcasting to it) as a (D, N, K, 3) array: [i, n, k, j] = d comps[k][i, n] / d
+    a_(j+1); a real component (a path constant) does not depend on the links: zeros."""
+    out = np.zeros((len(comps), DIRECTIONS, D, N))
+    for k, x in enumerate(comps):
+        if np.iscomplexobj(x):
+            im = np.broadcast_to(x, (DIRECTIONS * D, N)).imag.reshape(DIRECTIONS, D, N)
+            np.multiply(im, 1.0 / STEP, out=out[k])
+    return np.ascontiguousarray(out.transpose(2, 3, 0, 1))
+
+
+def sqrt(x, sign: float = 1.0):
+    """``sign * sqrt(x)`` for x > 0; on a dual, by the dual rule (sqrt x)' = x' / (2 sqrt x)
+    (numpy's complex square root is exact too, but several times slower)."""
+    if not np.iscomplexobj(x):
+        return np.sqrt(x) if sign > 0 else -np.sqrt(x)
+    root = np.sqrt(x.real)
+    out = np.empty_like(x)
+    out.real = sign * root
+    out.imag = x.imag * (0.5 * sign / root)
     return out
 
 
-def value(x):
-    """The value part of ``x`` (``x`` itself if it is not a dual)."""
-    return x.v if isinstance(x, Dual) else x
-
-
-def _unary(x, f, df):
-    if isinstance(x, Dual):
-        return _dual(f(x.v), x.d * df(x.v)[..., None])
-    return f(x)
-
-
-def sin(x):
-    return _unary(x, np.sin, np.cos)
-
-
-def cos(x):
-    return _unary(x, np.cos, lambda v: -np.sin(v))
-
-
-def sqrt(x):
-    if isinstance(x, Dual):
-        r = np.sqrt(x.v)
-        return _dual(r, x.d * (0.5 / r)[..., None])
-    return np.sqrt(x)
-
-
-def arctan2(y, x):
-    """atan2 with derivative (x dy - y dx) / (x^2 + y^2)."""
-    if not isinstance(y, Dual) and not isinstance(x, Dual):
-        return np.arctan2(y, x)
-    yv, xv = value(y), value(x)
-    out = np.arctan2(yv, xv)
-    r2 = xv * xv + yv * yv
-    d = 0.0
-    if isinstance(y, Dual):
-        d = d + y.d * (xv / r2)[..., None]
-    if isinstance(x, Dual):
-        d = d - x.d * (yv / r2)[..., None]
-    return Dual(out, np.broadcast_to(d, out.shape + np.shape(d)[-1:]))
+def clip(x, lo: float, hi: float):
+    """``x`` with its value clipped to [lo, hi] IN PLACE (derivatives kept); ``x`` must be
+    a fresh array."""
+    part = x.real          # a view (x itself for a real array)
+    np.clip(part, lo, hi, out=part)
+    return x

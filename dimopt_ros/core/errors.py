@@ -39,12 +39,9 @@ class PathThroughAxisError(InfeasibleError):
     """A path sample lies on the z0 axis, where theta1 is undefined."""
 
     def __init__(self, index: int, time: float, distance: float) -> None:
-        self.index = index
-        self.time = time
-        self.distance = distance
-        super().__init__(
-            f'sample {index} at t={time:.6g} s lies on the z0 axis (distance '
-            f'{distance:.3g} m): theta1 is undefined there')
+        self.index, self.time, self.distance = index, time, distance
+        super().__init__(f'sample {index} at t={time:.6g} s lies on the z0 axis (distance '
+                         f'{distance:.3g} m): theta1 is undefined there')
 
 
 class EvaluationError(DimoptError):

@@ -1,8 +1,10 @@
 """One call from designs to joint motion and torques: inverse kinematics + dynamics.
 
-:func:`evaluate` takes D designs at once (a batch) and N path samples; with
-``gradient=True`` it also returns the exact derivatives of the joint rates and torques
-with respect to the link lengths (forward-mode dual numbers through IK and dynamics).
+:func:`evaluate` takes D designs at once (a batch) and the N rows of a path (its
+instants, each interior knot of the profile twice: see :mod:`dimopt_ros.core.trajectory`);
+with ``gradient=True`` it also returns the exact derivatives of the joint rates and
+torques with respect to the link lengths (forward-mode dual numbers through IK and
+dynamics, carried as complex numbers: see :mod:`dimopt_ros.core.ad`).
 """
 from __future__ import annotations
 
@@ -13,41 +15,59 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import ad
-from .arm import ELBOWS, Arm
+from .arm import ELBOWS, GRAVITY, MASS_PER_LENGTH, PAYLOAD_INERTIA, PAYLOAD_MASS, RADIUS, \
+    Arm, check_payload_inertia
 from .dynamics import newton_euler
 from .errors import InvalidParameterError
-from .kinematics import inverse_kinematics, path_geometry, raise_unreachable, \
-    reach_violations
+from .kinematics import dual_geometry, inverse_kinematics, path_geometry, \
+    raise_unreachable, reach_violations
+from .settings import check_settings, setting
 from .trajectory import Path
-from .validate import choice, non_negative, positive
+from .validate import choice
 
 BACKENDS = ('numpy', 'pinocchio')
+# TEMPORARY (moved to the entry points once the search helper's benchmarks are done)
+from .memory import tune_allocator_unless_disabled  # noqa: E402
+ALLOCATOR_TUNED = tune_allocator_unless_disabled()
 
 
 @dataclass(frozen=True)
 class Material:
-    """Everything about a design but its link lengths: the link material, gravity and
-    the inverse-kinematics branch."""
+    """Everything about a design but its link lengths: the link material, gravity, the
+    inverse-kinematics branch and the payload.
 
-    mass_per_length: float = 1.0      # [kg/m]
-    radius: float = 0.1               # [m]
-    gravity: float = 0.0              # [m/s^2] along -z0
-    elbow: str = 'up'
+    The links are uniform solid cylinders of ``mass_per_length`` and ``radius``. The
+    payload is a rigid body centred on the tool point (the end of link 3) of mass
+    ``payload_mass``; ``payload_inertia`` = (Ixx, Iyy, Izz) are its principal moments
+    about its centre along link 3's frame: x along link 3, y parallel to the joint axes
+    of joints 2 and 3 (y1), z = x cross y in the arm's plane (see
+    :mod:`dimopt_ros.core.arm`). A point mass has (0, 0, 0); a solid sphere of radius
+    R has 2/5 m R^2 on each axis.
+    """
+
+    mass_per_length: float = setting(1.0, **MASS_PER_LENGTH)
+    radius: float = setting(0.1, **RADIUS)
+    gravity: float = setting(0.0, **GRAVITY)
+    elbow: str = setting('up', 'inverse-kinematics branch (up: theta3 <= 0)',
+                         choices=ELBOWS)
+    payload_mass: float = setting(0.0, **PAYLOAD_MASS)
+    payload_inertia: tuple[float, float, float] = setting((0.0, 0.0, 0.0), **PAYLOAD_INERTIA)
 
     def __post_init__(self) -> None:
-        positive('mass_per_length', self.mass_per_length)
-        positive('radius', self.radius)
-        non_negative('gravity', self.gravity)
-        choice('elbow', self.elbow, ELBOWS)
+        check_settings(self)
+        check_payload_inertia(self.payload_inertia)
 
     def arm(self, links) -> Arm:
         return Arm.from_links(list(map(float, links)), mass_per_length=self.mass_per_length,
-                              radius=self.radius, gravity=self.gravity)
+                              radius=self.radius, gravity=self.gravity,
+                              payload_mass=self.payload_mass,
+                              payload_inertia=self.payload_inertia)
 
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Joint motion and torques of D designs along one N-sample path.
+    """Joint motion and torques of D designs along one path of N rows (``times`` (N,),
+    a knot's instant twice: same q and qd, its left and right qdd and tau).
 
     ``q``/``qd``/``qdd`` [rad, rad/s, rad/s^2] and ``tau`` [N m] are (D, N, 3);
     ``dqd`` and ``dtau`` are (D, N, 3, 3) with [..., i, j] = d(.)_i / d a_j, or None.
@@ -100,29 +120,23 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
     if backend == 'pinocchio':
         return _evaluate_pinocchio(path, geo, links, material, feasible, reasons)
     D, N = links.shape[0], path.samples
-    cols = [links[:, j:j + 1] for j in range(3)]
-    if gradient:
-        cols = [ad.Dual.variable(c, j, 3) for j, c in enumerate(cols)]
-    z, zd, zdd = path.positions[:, 2], path.velocities[:, 2], path.accelerations[:, 2]
-    motion = inverse_kinematics(geo, z, zd, zdd, *cols, material.elbow)
+    if gradient:        # complex-step duals: 3 copies of the batch, one per d/da_j
+        cols, geo = ad.seed(links), dual_geometry(path)
+    else:
+        cols = tuple(links[:, j:j + 1] for j in range(3))
+    motion = inverse_kinematics(geo, geo.z, geo.zd, geo.zdd, *cols, material.elbow)
     tau = newton_euler(motion, *cols, material.mass_per_length, material.radius,
-                       material.gravity)
+                       material.gravity, material.payload_mass, material.payload_inertia)
 
     def stack(comps):
         out = np.empty((D, N, 3))
         for i, c in enumerate(comps):
-            out[:, :, i] = ad.value(c)
-        return out
-
-    def jac(comps):
-        out = np.zeros((D, N, 3, 3))
-        for i, c in enumerate(comps):
-            if isinstance(c, ad.Dual):
-                out[:, :, i, :] = c.d
+            out[:, :, i] = ad.primal(c)
         return out
 
     out = dict(q=stack(motion.q), qd=stack(motion.qd), qdd=stack(motion.qdd), tau=stack(tau),
-               dqd=jac(motion.qd) if gradient else None, dtau=jac(tau) if gradient else None)
+               dqd=ad.jacobian(motion.qd, D, N) if gradient else None,
+               dtau=ad.jacobian(tau, D, N) if gradient else None)
     if not feasible.all():
         for arr in out.values():
             if arr is not None:
@@ -135,10 +149,9 @@ def _evaluate_pinocchio(path, geo, links, material, feasible, reasons) -> Evalua
     D, N = links.shape[0], path.samples
     q = np.zeros((D, N, 3))
     qd, qdd, tau = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
-    z, zd, zdd = path.positions[:, 2], path.velocities[:, 2], path.accelerations[:, 2]
     for i in np.flatnonzero(feasible):
         a1, a2, a3 = links[i]
-        motion = inverse_kinematics(geo, z, zd, zdd, a1, a2, a3, material.elbow)
+        motion = inverse_kinematics(geo, geo.z, geo.zd, geo.zdd, a1, a2, a3, material.elbow)
         for arr, comps in ((q, motion.q), (qd, motion.qd), (qdd, motion.qdd)):
             arr[i] = np.stack([np.broadcast_to(c, (1, N))[0] for c in comps], axis=-1)
         tau[i] = rnea_torques(material.arm(links[i]), q[i], qd[i], qdd[i])

@@ -4,14 +4,28 @@ Conventions (see :mod:`dimopt_ros.core.arm`): with r = sqrt(x^2 + y^2) and z' = 
     r  = a2 cos(theta2) + a3 cos(theta2 + theta3)
     z' = a2 sin(theta2) + a3 sin(theta2 + theta3),   theta1 = atan2(y, x).
 Elbow 'up' takes theta3 <= 0 (the elbow above the shoulder-wrist line), 'down' theta3 >= 0.
-Joint rates follow from the planar Jacobian J (det = a2 a3 sin theta3) and its derivative:
-    qd = J^-1 [rd, zd],   qdd = J^-1 ([rdd, zdd] - Jdot qd).
-Link lengths may be floats, arrays of shape (D, 1) (D designs) or duals; path arrays have
-N samples; every result component has shape (D, N) (or broadcasts to it).
+
+Everything the dynamics needs is algebraic (no trigonometric function, so the exact
+derivatives with respect to the link lengths are cheap): with rho^2 = r^2 + z'^2,
+    cos theta3 = (rho^2 - a2^2 - a3^2) / (2 a2 a3),   sin theta3 = -+sqrt(1 - cos^2),
+    (cos theta2, sin theta2) = (r k_x + z' k_y, z' k_x - r k_y) / rho^2
+with k = (a2 + a3 cos theta3, a3 sin theta3), and theta23 = theta2 + theta3. The absolute
+rates of the links' elevations, b2 = theta2' and b3 = theta23', follow from the end
+point's planar velocity v = (r', z') and acceleration (r'', z'') projected on the links'
+directions u2 = (cos theta2, sin theta2) and u3 = (cos theta23, sin theta23), with
+c3, s3 = cos, sin theta3:
+    b2 = v.u3 / (a2 s3),   b3 = -v.u2 / (a3 s3),
+    b2' = (acc.u3 + a2 c3 b2^2 + a3 b3^2) / (a2 s3),
+    b3' = -(acc.u2 + a2 b2^2 + a3 c3 b3^2) / (a3 s3)
+(differentiate (r, z') = a2 u2 + a3 u3 twice and take the dot products with u3 and u2),
+and theta3' = b3 - b2. Link lengths may be floats, arrays of shape (D, 1) (D designs) or
+the complex duals of :mod:`dimopt_ros.core.ad`; path arrays have N rows; every result
+component has shape (D, N) (or broadcasts to it). Nothing divides by a time interval, so
+a knot's two rows (same instant) are two ordinary rows.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Optional
 
 import numpy as np
@@ -21,6 +35,7 @@ from . import ad
 from .errors import PathThroughAxisError, UnreachableError
 from .trajectory import Path
 
+Floats = NDArray[np.float64]      # a per-row array of the path
 AXIS_TOLERANCE = 1e-9        # [m] closer than this to z0, theta1 is undefined
 MIN_MARGIN = 1e-9            # fraction of reach always kept from the singularities
 
@@ -28,24 +43,33 @@ MIN_MARGIN = 1e-9            # fraction of reach always kept from the singularit
 @dataclass(frozen=True)
 class JointMotion:
     """Joint angles [rad], rates [rad/s] and accelerations [rad/s^2]: 3-tuples of
-    components, each (D, N) arrays or duals."""
+    components, each a (D, N) array or one that broadcasts to it (joint 1's are the
+    path's (N,)), real or complex (:mod:`dimopt_ros.core.ad`). ``planar`` holds, when
+    known, what the dynamics needs of links 2 and 3: (cos theta2, sin theta2,
+    cos theta23, sin theta23, cos theta3, sin theta3, b3, b3') with theta23 = theta2 +
+    theta3 and b3 = theta23' its rate."""
 
     q: tuple
     qd: tuple
     qdd: tuple
-    trig: Optional[tuple] = None     # (cos q2, sin q2, cos q23, sin q23) when known
+    planar: Optional[tuple] = None
 
 
 @dataclass(frozen=True)
 class PathGeometry:
-    """Per-sample quantities that do not depend on the design: r, theta1 and their rates."""
+    """Per-row quantities that do not depend on the design: r, theta1 and their rates
+    (cylindrical coordinates about z0), and z, z', z'' as contiguous arrays."""
 
-    r: NDArray[np.float64]
-    rd: NDArray[np.float64]
-    rdd: NDArray[np.float64]
-    q1: NDArray[np.float64]
-    q1d: NDArray[np.float64]
-    q1dd: NDArray[np.float64]
+    r: Floats
+    rd: Floats
+    rdd: Floats
+    q1: Floats
+    q1d: Floats
+    q1dd: Floats
+    z: Floats
+    zd: Floats
+    zdd: Floats
+    r2: Floats
 
 
 def path_geometry(path: Path) -> PathGeometry:
@@ -54,6 +78,16 @@ def path_geometry(path: Path) -> PathGeometry:
     if 'geometry' not in path.cache:
         path.cache['geometry'] = _path_geometry(path)
     return path.cache['geometry']
+
+
+def dual_geometry(path: Path) -> PathGeometry:
+    """:func:`path_geometry` as complex arrays (zero derivatives), for the derivative
+    pass of :mod:`dimopt_ros.core.ad` (complex with complex is faster than mixed)."""
+    if 'geometry_dual' not in path.cache:
+        geo = path_geometry(path)
+        path.cache['geometry_dual'] = PathGeometry(
+            *(np.asarray(getattr(geo, f.name), dtype=complex) for f in fields(geo)))
+    return path.cache['geometry_dual']
 
 
 def _path_geometry(path: Path) -> PathGeometry:
@@ -70,7 +104,9 @@ def _path_geometry(path: Path) -> PathGeometry:
     q1d = (x * yd - y * xd) / (r * r)
     rdd = (xd * xd + yd * yd + x * xdd + y * ydd) / r - rd * rd / r
     q1dd = (x * ydd - y * xdd) / (r * r) - 2.0 * rd * q1d / r
-    return PathGeometry(r, rd, rdd, np.arctan2(y, x), q1d, q1dd)
+    z, zd, zdd = (np.ascontiguousarray(a[:, 2]) for a in
+                  (path.positions, path.velocities, path.accelerations))
+    return PathGeometry(r, rd, rdd, np.arctan2(y, x), q1d, q1dd, z, zd, zdd, r * r)
 
 
 def reach_violations(path: Path, links: NDArray[np.float64], margin: float):
@@ -121,42 +157,38 @@ def raise_unreachable(path: Path, detail) -> None:
 def inverse_kinematics(geo: PathGeometry, z, zd, zdd, a1, a2, a3, elbow: str) -> JointMotion:
     """Joint motion for the path (``geo`` and the z columns) and links ``a1, a2, a3``.
 
-    Assumes every sample is reachable (see :func:`reach_violations`); values of designs
-    that are not are clipped to stay finite and must be discarded by the caller.
+    Real link lengths give values; complex ones (:func:`dimopt_ros.core.ad.seed`, with
+    ``geo`` from :func:`dual_geometry`) values and exact derivatives. Assumes every row
+    is reachable (see :func:`reach_violations`); values of designs that are not are
+    clipped to stay finite and must be discarded by the caller.
     """
     zp = z - a1
     r = geo.r
-    c3 = (r * r + zp * zp - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
-    c3v = np.clip(ad.value(c3), -1.0 + 1e-15, 1.0 - 1e-15)
-    if isinstance(c3, ad.Dual):
-        c3 = ad.Dual(c3v, c3.d)
-    else:
-        c3 = c3v
-    s3 = ad.sqrt(1.0 - c3 * c3)
-    if elbow == 'up':
-        s3 = -s3
-    q3 = ad.arctan2(s3, c3)
-    q2 = ad.arctan2(zp, r) - ad.arctan2(a3 * s3, a2 + a3 * c3)
-    c2, s2 = ad.cos(q2), ad.sin(q2)
-    c23, s23 = ad.cos(q2 + q3), ad.sin(q2 + q3)
-    j11 = -a2 * s2 - a3 * s23
-    j12 = -a3 * s23
-    j21 = a2 * c2 + a3 * c23
-    j22 = a3 * c23
-    inv_det = 1.0 / (a2 * a3 * s3)
+    rho2 = geo.r2 + zp * zp
+    c3 = ad.clip((rho2 - (a2 * a2 + a3 * a3)) * (0.5 / (a2 * a3)), -1.0 + 1e-15, 1.0 - 1e-15)
+    s3 = ad.sqrt(1.0 - c3 * c3, sign=-1.0 if elbow == 'up' else 1.0)
+    kx = a2 + a3 * c3
+    ky = a3 * s3
+    inv_rho2 = 1.0 / rho2
+    c2 = (r * kx + zp * ky) * inv_rho2
+    s2 = (zp * kx - r * ky) * inv_rho2
+    c23 = c2 * c3 - s2 * s3
+    s23 = s2 * c3 + c2 * s3
+    inv2 = 1.0 / (a2 * s3)
+    minus_inv3 = inv2 * (-a2 / a3)          # -1 / (a3 s3)
     rd, rdd = geo.rd, geo.rdd
-    q2d = (j22 * rd - j12 * zd) * inv_det
-    q3d = (j11 * zd - j21 * rd) * inv_det
-    w23 = q2d + q3d
-    br = rdd + a2 * c2 * q2d * q2d + a3 * c23 * w23 * w23
-    bz = zdd + a2 * s2 * q2d * q2d + a3 * s23 * w23 * w23
-    q2dd = (j22 * br - j12 * bz) * inv_det
-    q3dd = (j11 * bz - j21 * br) * inv_det
-    shape = np.broadcast_shapes(np.shape(ad.value(q2)), geo.q1.shape)
-    q1 = np.broadcast_to(geo.q1, shape)
-    return JointMotion((q1, q2, q3),
-                       (np.broadcast_to(geo.q1d, shape), q2d, q3d),
-                       (np.broadcast_to(geo.q1dd, shape), q2dd, q3dd), (c2, s2, c23, s23))
+    b2 = (c23 * rd + s23 * zd) * inv2
+    b3 = (c2 * rd + s2 * zd) * minus_inv3
+    bb2, bb3 = b2 * b2, b3 * b3
+    B2 = (c23 * rdd + s23 * zdd + a2 * c3 * bb2 + a3 * bb3) * inv2
+    B3 = (c2 * rdd + s2 * zdd + a2 * bb2 + a3 * c3 * bb3) * minus_inv3
+    # the angles (values only): theta2 as the difference of the directions of the end
+    # point and of k, continuous along the path (k_y keeps its sign on a branch)
+    q3 = np.arctan2(ad.primal(s3), ad.primal(c3))
+    q2 = np.arctan2(ad.primal(zp), ad.primal(r)) - np.arctan2(ad.primal(ky), ad.primal(kx))
+    return JointMotion((ad.primal(geo.q1), q2, q3), (geo.q1d, b2, b3 - b2),
+                       (geo.q1dd, B2, B3 - B2),
+                       (c2, s2, c23, s23, c3, s3, b3, B3))
 
 
 def forward_kinematics(q: NDArray[np.float64], links) -> NDArray[np.float64]:
@@ -166,3 +198,18 @@ def forward_kinematics(q: NDArray[np.float64], links) -> NDArray[np.float64]:
     rho = a2 * np.cos(q2) + a3 * np.cos(q2 + q3)
     return np.stack([rho * np.cos(q1), rho * np.sin(q1),
                      a1 + a2 * np.sin(q2) + a3 * np.sin(q2 + q3)], axis=-1)
+
+
+def joint_positions(links, q) -> NDArray[np.float64]:
+    """[m] base, joint 2, joint 3 (the elbow) and the tool point (..., 4, 3) of the arm at
+    joint angles ``q`` (..., 3), in the base frame."""
+    a1, a2, a3 = (float(v) for v in links)
+    q = np.asarray(q, dtype=float)
+    q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
+    c1, s1 = np.cos(q1), np.sin(q1)
+    base = np.zeros(q.shape[:-1] + (3,))
+    j2 = base + np.array([0.0, 0.0, a1])
+    j3 = j2 + a2 * np.stack([np.cos(q2) * c1, np.cos(q2) * s1, np.sin(q2)], axis=-1)
+    tip = j3 + a3 * np.stack([np.cos(q2 + q3) * c1, np.cos(q2 + q3) * s1,
+                              np.sin(q2 + q3)], axis=-1)
+    return np.stack([base, j2, j3, tip], axis=-2)

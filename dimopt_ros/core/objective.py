@@ -2,7 +2,13 @@
 
 Each takes the sample times t (N,), torques tau (D, N, 3) [N m], joint rates qd (D, N, 3)
 [rad/s] and, optionally, their link-length jacobians (D, N, 3, 3); it returns values (D,)
-and gradients (D, 3) (or None). Integrals use the trapezoidal rule.
+and gradients (D, 3) (or None). N counts rows: a knot of the profile is two rows at the
+same instant (see :mod:`dimopt_ros.core.trajectory`).
+
+Integrals use the trapezoidal rule over the rows. The interval between the two rows of a
+knot has length zero and so carries zero weight: the rule integrates each smooth phase
+on its own, with the one-sided values at its ends (O(dt^2) on each phase), and never
+across the jump. ``peak`` looks at every row, so both sides of a knot.
 
 - ``effort``: U = integral of (tau1^2 + tau2^2 + tau3^2) dt [N^2 m^2 s] (the paper's eq. 1)
 - ``peak``: max |tau_i| over the path [N m]
@@ -20,7 +26,10 @@ OBJECTIVES = ('effort', 'peak', 'rms', 'energy')
 
 
 def trapezoid_weights(t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Weights w with sum(w * f) = trapezoidal integral of samples f over t."""
+    """Weights w with sum(w * f) = trapezoidal integral of samples f over t.
+
+    ``t`` is non-decreasing; a zero-length interval (a knot's two rows) adds nothing, so
+    the weights are the sum of each phase's own trapezoidal weights."""
     dt = np.diff(t)
     w = np.zeros_like(t)
     w[:-1] += 0.5 * dt

@@ -3,6 +3,9 @@
 The independent cross-check of :mod:`dimopt_ros.core.dynamics`: joint 1 is a revolute
 about z, joint 2 sits at (0, 0, a1) and turns about -y of joint 1's frame (so that
 positive theta2 lifts link 2, which lies along x), joint 3 at (a2, 0, 0) about -y too.
+Joint 3's frame is link 3's frame (x along the link); the payload is a second body on
+joint 3, centred at (a3, 0, 0) with its inertia diagonal in that frame, and the frame
+``tool`` sits there too.
 """
 from __future__ import annotations
 
@@ -23,7 +26,8 @@ def _link_inertia(mass: float, length: float, radius: float, along_z: bool) -> p
 
 
 def build_model(arm: Arm) -> pin.Model:
-    """A pinocchio model of ``arm`` with gravity ``arm.gravity`` along -z."""
+    """A pinocchio model of ``arm`` (its payload, if any, and the frame ``tool``) with
+    gravity ``arm.gravity`` along -z."""
     model = pin.Model()
     axis = np.array([0.0, -1.0, 0.0])
     placements = [pin.SE3.Identity(),
@@ -36,6 +40,11 @@ def build_model(arm: Arm) -> pin.Model:
         parent = model.addJoint(parent, joint, placement, f'joint{i + 1}')
         model.appendBodyToJoint(parent, _link_inertia(
             arm.mass_per_length * length, length, arm.radius, i == 0), pin.SE3.Identity())
+    tool = pin.SE3(np.eye(3), np.array([arm.a3, 0.0, 0.0]))
+    if arm.payload_mass or any(arm.payload_inertia):
+        model.appendBodyToJoint(parent, pin.Inertia(arm.payload_mass, np.zeros(3),
+                                                    np.diag(arm.payload_inertia)), tool)
+    model.addFrame(pin.Frame('tool', parent, tool, pin.FrameType.OP_FRAME))
     model.gravity.linear = np.array([0.0, 0.0, -arm.gravity])
     return model
 

@@ -1,145 +1,161 @@
-"""dynamics_node: inverse dynamics of design candidates along the task path.
+"""dynamics_node: inverse dynamics of design candidates along the task's paths.
 
-Subscribes to ``dimopt/path`` (dimopt_msgs/CartesianPath, latched), ``dimopt/path_input``
-(nav_msgs/Path from any planner; times from the pose stamps) and ``dimopt/candidates``.
-For each candidate meant for it (``evaluator`` empty or this node's name) it publishes one
-``dimopt/torque_profiles`` message (whole trajectory, objective, feasibility and reason)
-and, if ``stream_joint_states`` and someone subscribes, the samples as
-sensor_msgs/JointState on ``dimopt/joint_states`` (effort = torque). Candidates that
-arrive together (a batch) are evaluated together, in one vectorised call per path and
-material. Malformed input is rejected with a logged reason and counted per kind; the
-node keeps serving.
+Subscribes to ``dimopt/path`` (dimopt_msgs/CartesianPath, latched; paths kept by id and
+digest) and ``dimopt/candidates``. For each candidate meant for it (``evaluator`` empty or
+this node's name) it publishes one ``dimopt/torque_profiles`` answer: the torques, the
+candidate's objective, its gradient and per-row jacobians if asked, the peak torques,
+feasibility and the reason; and, while someone subscribes, every row as
+sensor_msgs/JointState on ``dimopt/joint_states``. Candidates that arrive together are
+evaluated together, one vectorised call per path, material and request, in pieces that
+keep the working memory under ``memory_mb``. Malformed input is answered as infeasible
+with the reason (or, with no usable path, logged and counted); the node keeps serving.
 """
 from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections import Counter, OrderedDict
 
 import numpy as np
-
-from dimopt_msgs.msg import CartesianPath, DesignCandidate, TorqueProfile
-from nav_msgs.msg import Path as NavPath
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
-from ..conversions import (candidate_groups, from_wire, infeasible_profile,
-                           joint_state_cdr, path_from_msg, path_from_nav, profile_data,
-                           profiles_to_cdr)
 from ..core.errors import DimoptError
-from ..core.evaluate import evaluate
-from ..core.objective import objective
-from ..interfaces import (LATCHED_QOS, STREAM_QOS, TOPIC_CANDIDATES, TOPIC_JOINT_STATES,
-                          TOPIC_PATH, TOPIC_PATH_INPUT, TOPIC_PROFILES, WORK_QOS)
-from ..params import declare
-from .runner import Lane, run_node
+from ..core.score import evaluate_rows
+from ..loop.config import DynamicsSettings
+from ..wire import topics
+from ..wire.candidates import candidate_values, check_ids
+from ..wire.codec import codec
+from ..wire.joint_states import joint_state_rows, row_stamps
+from ..wire.paths import path_digest, path_from_msg
+from ..wire.profiles import answer, infeasible
+from .lane import Lane
+from .main import run_node
+from .params import declare_settings, values
 
 
 class DynamicsNode(Node):
     def __init__(self) -> None:
         super().__init__('dynamics_node')
-        self._stream = declare(self, 'stream_joint_states', True,
-                               'publish every sample as sensor_msgs/JointState '
-                               '(when someone subscribes)')
-        self._keep = declare(self, 'max_paths', 8, 'paths kept for candidates to name', 1, 1000)
-        self._batch = declare(self, 'max_batch_samples', 200_000, 'designs x samples '
-                              'evaluated at once, at most (bounds memory)', 1, 10 ** 9)
+        self.settings = DynamicsSettings(**values(
+            self, DynamicsSettings, declare_settings(self, DynamicsSettings)))
         self.name = self.get_fully_qualified_name()
-        self.paths: OrderedDict = OrderedDict()
-        self.latest, self.served = None, 0
+        self.codec = codec(self.settings.wire_codec)
+        self.paths: OrderedDict = OrderedDict()        # (path id, digest) -> Path
+        self.served = 0
         self.rejected: Counter = Counter()
         self._lock = threading.Lock()
-        self.create_subscription(CartesianPath, TOPIC_PATH, self._on_path, LATCHED_QOS)
-        self.create_subscription(NavPath, TOPIC_PATH_INPUT, self._on_nav_path, 10)
-        self._profiles = self.create_publisher(TorqueProfile, TOPIC_PROFILES, WORK_QOS)
-        self._states = self.create_publisher(JointState, TOPIC_JOINT_STATES, STREAM_QOS) \
-            if self._stream else None      # no publisher: nobody waits for a stream
-        self._lane = Lane(self, DesignCandidate, TOPIC_CANDIDATES, WORK_QOS,
-                          self._on_candidates)       # served by a thread of its own
+        self.create_subscription(topics.PATH.type, topics.PATH.name, self._on_path,
+                                 topics.PATH.qos)
+        self._profiles = self.create_publisher(topics.PROFILES.type, topics.PROFILES.name,
+                                               topics.PROFILES.qos)
+        self._states = self.create_publisher(
+            topics.JOINT_STATES.type, topics.JOINT_STATES.name, topics.JOINT_STATES.qos) \
+            if self.settings.stream_joint_states else None
+        self._lane = Lane(self, topics.CANDIDATES.type, topics.CANDIDATES.name,
+                          topics.CANDIDATES.qos, self._on_candidates,
+                          self.settings.hot_path_thread)
 
     def _reject(self, kind: str, reason: str) -> None:
         with self._lock:          # from the executor's thread and the lane's
             self.rejected[kind] += 1
-        self.get_logger().warning(f'rejected {kind} ({self.rejected[kind]} so far): {reason}')
+            count = self.rejected[kind]
+        self.get_logger().warning(f'rejected {kind} ({count} so far): {reason}')
 
-    def _store(self, path_id: str, path) -> None:
-        self.paths[path_id] = path
-        self.latest = path_id
-        while len(self.paths) > self._keep:
-            self.paths.popitem(last=False)
-
-    def _on_path(self, msg: CartesianPath) -> None:
+    def _on_path(self, msg) -> None:
         try:
-            self._store(msg.path_id, path_from_msg(msg))
-        except DimoptError as e:
-            self._reject('path', f'path {msg.path_id!r}: {e}')
+            path = path_from_msg(msg)
+        except Exception as e:       # noqa: BLE001 - whatever a message holds, we go on
+            self._reject('path', f'path {msg.path_id[:80]!r}: {e}')
+            return
+        with self._lock:
+            key = (msg.path_id, path_digest(path))
+            self.paths.pop(key, None)
+            self.paths[key] = path
+            while len(self.paths) > self.settings.max_paths:
+                self.paths.popitem(last=False)
 
-    def _on_nav_path(self, msg: NavPath) -> None:
-        path_id = f'nav-{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}'
-        try:
-            self._store(path_id, path_from_nav(msg))
-        except DimoptError as e:
-            self._reject('path', f'nav_msgs/Path: {e}')
+    def _path(self, path_id: str, digest: str):
+        with self._lock:
+            if digest:
+                return self.paths.get((path_id, digest))
+            found = [p for (i, _), p in self.paths.items() if i == path_id]
+        return found[-1] if found else None
 
     def destroy_node(self) -> None:
         self._lane.close()
         super().destroy_node()
 
     def _on_candidates(self, batch: list) -> None:
-        """From the lane's thread: every candidate waiting (CDR bytes)."""
-        paths, latest = dict(self.paths), self.latest    # the executor may add a path
-        by_path: dict = {}                 # path id -> candidates for this node
+        """Every candidate waiting (CDR bytes), grouped and evaluated together."""
+        groups: dict = {}
         for data in batch:
             try:
-                m = from_wire(data, DesignCandidate)
+                c = self.codec.read_candidate(data)
             except DimoptError as e:
                 self._reject('candidate', str(e))
                 continue
-            if m.evaluator and m.evaluator != self.name:
+            if c.evaluator and c.evaluator != self.name:
                 continue
-            path_id = m.path_id or latest
-            if path_id not in paths:
-                self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: '
-                             f'unknown path {m.path_id!r}')
+            if c.run_id.endswith('#ping'):       # the optimiser's handshake
+                self._send(infeasible(c, self.name, 'ping'))
                 continue
-            by_path.setdefault(path_id, []).append(m)
-        for path_id, ms in by_path.items():
-            groups, bad = candidate_groups(ms)
-            for m, reason in bad:
-                self._refuse(m, path_id, reason)
-            step = max(1, self._batch // paths[path_id].samples)   # bounded memory
-            for (material, gradient), items in groups.items():
-                for k in range(0, len(items), step):
-                    self._serve(paths[path_id], path_id, material, gradient,
-                                items[k:k + step])
-
-    def _refuse(self, m: DesignCandidate, path_id: str, reason: str) -> None:
-        self._reject('candidate', f'candidate {m.run_id}/{m.candidate_id}: {reason}')
-        self._profiles.publish(infeasible_profile(m, path_id, self.name, reason))
-
-    def _serve(self, path, path_id: str, material, gradient: bool, items: list) -> None:
-        try:
-            ev = evaluate(path, np.array([links for _, links in items]),
-                          material, gradient=gradient)
-        except DimoptError as e:
-            for m, _ in items:
-                self._refuse(m, path_id, str(e))
-            return
-        values, _ = objective('effort', ev.times, ev.tau, ev.qd)
-        stream = self._states is not None and self._states.get_subscription_count() > 0
-        stamp = self.get_clock().now().nanoseconds      # the streams start from it
-        candidates = [m for m, _ in items]
-        for data in profiles_to_cdr(ev, candidates, path_id, self.name, values, stamp):
-            self._profiles.publish(data)  # the answers first, then the (long) stream
-            self.served += 1
-        for profile in [profile_data(ev, i, m, path_id, self.name, float(values[i]), stamp)
-                        for i, m in enumerate(candidates)] if stream else ():
             try:
-                for data in joint_state_cdr(profile) if profile.feasible else ():
-                    self._states.publish(data)
-            except Exception as e:        # noqa: BLE001 - the stream must not stop the loop
-                self._reject('stream', f'joint states of {profile.run_id}/'
-                             f'{profile.candidate_id} not published: {e}')
+                check_ids(c)
+                path = self._path(c.path_id, c.path_digest)
+                if path is None:
+                    raise DimoptError(f'unknown path {c.path_id!r}'
+                                      + (f' (digest {c.path_digest})' if c.path_digest else ''))
+                links, material = candidate_values(c)
+            except Exception as e:       # noqa: BLE001 - answered with the reason
+                self._refuse(c, str(e))
+                continue
+            groups.setdefault((id(path), material, c.want), (path, []))[1].append((c, links))
+        if groups and self.settings.delay:
+            time.sleep(self.settings.delay)      # a slow evaluator (benchmarks only)
+        for (_, material, want), (path, items) in groups.items():
+            self._serve(path, material, want, items)
+
+    def _send(self, profile) -> None:
+        self._profiles.publish(self.codec.profile(profile))
+
+    def _refuse(self, c, reason: str) -> None:
+        self._reject('candidate', f'candidate {c.run_id[:80]}/{c.candidate_id}: {reason}')
+        self._send(infeasible(c, self.name, reason))
+
+    def _serve(self, path, material, want, items: list) -> None:
+        grad = self.settings.gradients
+        try:
+            ev, scores = evaluate_rows(path, np.array([links for _, links in items]),
+                                       material, want.objective, want.gradient and grad,
+                                       want.jacobians and grad, self.settings.memory_mb * 1e6)
+        except Exception as e:           # noqa: BLE001 - every candidate still answered
+            for c, _ in items:
+                self._refuse(c, str(e) if isinstance(e, DimoptError) else
+                             f'{type(e).__name__}: {e}')
+            return
+        stamp = self.get_clock().now().nanoseconds      # the streams start from it
+        for i, (c, _) in enumerate(items):
+            self._send(answer(
+                c, self.name, path.samples, ev.tau[i], scores.value[i],
+                scores.gradient[i] if scores.gradient is not None else None,
+                scores.peak[i], bool(scores.feasible[i]), scores.reasons[i], path.times,
+                ev.q[i], ev.qd[i], ev.qdd[i], ev.dtau[i] if ev.dtau is not None else None,
+                stamp))
+            self.served += 1
+        if self._states is None or self._states.get_subscription_count() == 0:
+            return
+        for i, (c, _) in enumerate(items):      # the answers first, then the long stream
+            if scores.feasible[i]:
+                try:
+                    for data in joint_state_rows(f'{c.run_id}/{c.candidate_id}',
+                                                 row_stamps(stamp, path.times), ev.q[i],
+                                                 ev.qd[i], ev.tau[i]):
+                        self._states.publish(data)
+                except Exception as e:    # noqa: BLE001 - the stream must not stop the loop
+                    self._reject('stream', f'joint states of {c.run_id}/{c.candidate_id} '
+                                 f'not published: {e}')
+                    return
 
 
 def main(args=None) -> int:

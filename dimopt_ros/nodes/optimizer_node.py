@@ -1,137 +1,196 @@
 """optimizer_node: drives the link-length search through the ROS graph.
 
-Publishes design candidates on ``dimopt/candidates`` (in batches that several dynamics
-nodes share), collects ``dimopt/torque_profiles``, computes the objective from their
-torques and steps the core's search; publishes ``dimopt/status`` while running and
-``dimopt/result`` (latched) at the end. A run starts on start-up (``autostart``) or on a
-``dimopt/run_request`` (path: ``dimopt/path``), recorded to ``<bag_dir>/<run id>.mcap``.
+Serves the action ``dimopt/optimize`` (dimopt_msgs/action/Optimize: a task and settings
+as the goal, feedback, cancel) and takes ``dimopt/run_request`` (the same without
+feedback); runs are queued and go one after another, every request answered on
+``dimopt/result`` (latched) and ``dimopt/status``. Paths: any CartesianPath on
+``dimopt/path``, nav_msgs/Path on ``dimopt/path_input`` (given an id, republished on
+``dimopt/path``, listed on ``dimopt/paths``). Each run sends design candidates on
+``dimopt/candidates`` (rounds shared by the dynamics nodes), takes the answers on
+``dimopt/torque_profiles``, checks the optimum against the in-process model, publishes
+the design's ``dimopt/robot_description``, ``dimopt/arm_markers`` and
+``dimopt/joint_trajectory``, and is recorded to ``<bag_dir>/<run id>.mcap``.
 """
 from __future__ import annotations
 
-import queue
 import sys
-import time
-import uuid
-from collections import Counter
-from typing import Optional
 
-from dimopt_msgs.msg import RunRequest
 from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.serialization import deserialize_message, serialize_message
 
-from ..conversions import from_wire, run_request_overrides, run_tag_from_cdr
 from ..core.errors import DimoptError
-from ..graph_evaluator import Handshake, dynamics_nodes
-from ..interfaces import LOOP_TOPICS as TOPICS
-from ..interfaces import RECORD_QOS, TOPIC_RUN_REQUEST
-from ..params import declare, values
-from ..recording.service import RecorderProcess
-from ..run_session import MATERIAL, PARAMETERS, SEARCH, RunSession
-from .runner import Lane, run_node, serve_jobs, take_queued
+from ..core.evaluate import Material
+from ..core.search import SearchSettings
+from ..loop.config import LoopSettings
+from ..loop.handshake import Handshake, dynamics_nodes
+from ..loop.jobs import Job, make_config, new_run_id, overrides_from_msg
+from ..loop.paths import KnownPath, PathBook
+from ..loop.session import Ports
+from ..recording.process import RecorderProcess, Recorders
+from ..recording.qos import qos_yaml
+from ..recording.schema import ros_type_name
+from ..wire import topics as T
+from ..wire.paths import nav_path_id, path_digest, path_from_msg, path_from_nav, path_index, \
+    path_info, path_to_msg, read_path
+from ..wire.codec import codec
+from ..wire.results import exact_cdr, result_msg
+from .lane import Lane
+from .main import run_node
+from .optimizer_io import GoalServer, Worker, design_visuals, trajectory_paths
+from .params import accept, declare_settings, refuse, values
+
+CLASSES = (SearchSettings, Material, LoopSettings)
+RECORDED = {'path': T.PATH, 'candidates': T.CANDIDATES, 'profiles': T.PROFILES,
+            'joint_states': T.JOINT_STATES, 'status': T.STATUS, 'result': T.RESULT,
+            'robot_description': T.ROBOT_DESCRIPTION, 'markers': T.MARKERS,
+            'trajectory': T.TRAJECTORY}
 
 
 class OptimizerNode(Node):
     def __init__(self) -> None:
         super().__init__('optimizer_node')
-        for name, default, text, lo, hi in PARAMETERS:
-            declare(self, name, default, text, lo, hi)
-        self.path: Optional[tuple] = None     # (CartesianPath, its CDR bytes): the latest
-        self.session: Optional[RunSession] = None
-        self.ignored: Counter = Counter()
-        self.received: Counter = Counter()   # raw messages taken, per topic key
-        self._handshake = Handshake()      # pings the dynamics nodes before each run
-        self._recorders = RecorderProcess(start=self.get_parameter('record').value)
-        self._queue: queue.Queue = queue.Queue(maxsize=100)   # runs, one after another
-        serve_jobs(self, self._queue, self._run)
-        self._pubs = {k: self.create_publisher(*TOPICS[k])
-                      for k in ('candidates', 'status', 'result')}
-        self.topics = {k: self.resolve_topic_name(v[1]) for k, v in TOPICS.items()}
-        record = {'path', 'profiles'} | (   # what the optimiser does not send itself
-            {'result'} if self.get_parameter('record').value else set())
-        self._subs = {k: self.create_subscription(
-            cls, topic, lambda data, k=k: self._on_raw(k, data),
-            qos if k == 'path' else RECORD_QOS, raw=True)
-            for k, (cls, topic, qos) in TOPICS.items() if k in record - {'profiles'}}
-        self._lane = Lane(self, *TOPICS['profiles'][:2], RECORD_QOS,    # the hot path
-                          lambda batch: self._on_raw('profiles', None, batch))
-        self._subs['profiles'] = self._lane.sub
-        self.create_subscription(RunRequest, TOPIC_RUN_REQUEST, self._on_request, 10)
-        if self.get_parameter('autostart').value:
-            self.start_run(self.get_parameter('run_id').value)
+        self._names = {c: declare_settings(self, c) for c in CLASSES}
+        self.params = self._params()                  # raises (exit 2) if one is bad
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(lambda _: setattr(self, 'params', self._params()))
+        loop = self.params[LoopSettings]
+        self.book = PathBook(loop['max_paths'], self._index)
+        self._handshake = Handshake()
+        self.pubs = {k: self.create_publisher(t.type, t.name, t.qos) for k, t in (
+            *RECORDED.items(), ('paths', T.PATHS))}
+        self._recorders = RecorderProcess() if loop['recorder'] == 'process' else Recorders()
+        self._client = AsyncParameterClient(self, loop['trajectory_node'])
+        ports = Ports(
+            {k: p.publish for k, p in self.pubs.items()},
+            {k: (self.resolve_topic_name(t.name), ros_type_name(t.type), qos_yaml(t.qos))
+             for k, t in RECORDED.items()},
+            lambda: dynamics_nodes(self, self.resolve_topic_name(T.CANDIDATES.name),
+                                   self.resolve_topic_name(T.PROFILES.name)),
+            self._ping, self.book,
+            lambda timeout: trajectory_paths(self, self._client, timeout), self._recorders,
+            self.get_logger(), lambda: self.get_clock().now().nanoseconds * 1e-9,
+            lambda msg: exact_cdr(msg, serialize_message, deserialize_message),
+            design_visuals)
+        self.worker = Worker(self, ports, loop['max_queue'], self._refused)
+        self.create_subscription(T.PATH.type, T.PATH.name, self._on_path, T.PATH.qos, raw=True)
+        self.create_subscription(T.PATH_INPUT.type, T.PATH_INPUT.name, self._on_nav,
+                                 T.PATH_INPUT.qos)
+        self._lane = Lane(self, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
+                          self._on_profiles, loop['hot_path_thread'])
+        self.create_subscription(T.RUN_REQUEST.type, T.RUN_REQUEST.name, self._on_request,
+                                 T.RUN_REQUEST.qos)
+        self._goals = GoalServer(self, T.ACTION, self._goal_job, self.worker)
+        self._index()
+        if loop['autostart']:
+            self.worker.submit(self._job(loop['run_id'], (), (), {}))
 
-    def _on_raw(self, key: str, data: Optional[bytes], batch: Optional[list] = None) -> None:
-        """Every subscription is raw: the bytes are recorded as DDS delivered them."""
-        items = [(d, m) for d in batch or [data] + take_queued(self._subs[key])
-                 for m in [self._take(key, d)] if m is not None]
-        session = self.session      # one read: the worker may end the run meanwhile
-        if session is not None:
-            session.on_messages(key, TOPICS[key], items)
-        elif key == 'profiles':
-            self.ignored['no run'] += len(items)
+    def _params(self, changes=()) -> dict:
+        out = {c: values(self, c, self._names[c], changes) for c in CLASSES}
+        for c in CLASSES:
+            c(**out[c])                   # raises naming the bad one
+        return out
 
-    def _take(self, key: str, data: bytes):
-        """The message of ``data``; None if malformed (counted) or a ping's answer."""
-        self.received[key] += 1
+    def _validate(self, params):
         try:
-            msg = run_tag_from_cdr(data) if key == 'result' else from_wire(data, TOPICS[key][0])
-        except DimoptError:
-            self.ignored['malformed'] += 1
-            return None
-        if key == 'path':
-            self.path = (msg, data)
-        return None if key == 'profiles' and self._handshake.on_profile(msg) else msg
+            self._params(params)
+        except Exception as e:            # noqa: BLE001 - refused with the reason
+            return refuse(str(e))
+        return accept()
 
-    def _on_request(self, msg: RunRequest) -> None:
-        if not self.start_run(msg.run_id, run_request_overrides(msg), msg.path_id):
-            self.get_logger().warning(f'run request {msg.run_id!r} refused: 100 queued')
+    def _ping(self, run_id: str, cancelled):
+        loop = self.params[LoopSettings]
+        return self._handshake.wait(
+            run_id, loop['timeout'], self.worker.ports.evaluators,
+            lambda: self._lane.sub.get_publisher_count() > 0, self.pubs['candidates'].publish,
+            cancelled, loop['min_evaluators'])
 
-    def start_run(self, run_id: str = '', overrides: Optional[dict] = None,
-                  path_id: str = '') -> bool:
-        """Queue a run (runs go one after another); False if the queue is full."""
-        run_id = run_id or f'run-{time.strftime("%Y%m%d-%H%M%S")}-{uuid.uuid4().hex[:6]}'
+    def _on_path(self, data: bytes) -> None:
         try:
-            self._queue.put_nowait((run_id, {**values(self, SEARCH + MATERIAL),
-                                             **(overrides or {})}, path_id))
-        except queue.Full:
-            return False
-        return True
-
-    def _evaluators(self) -> list:
-        return dynamics_nodes(self, self.topics['candidates'], self.topics['profiles'])
-
-    def _run(self, run_id: str, settings: dict, path_id: str) -> None:
-        p = self.get_parameter
-        try:
-            session = RunSession(
-                run_id, settings, self.topics, {k: v.publish for k, v in self._pubs.items()},
-                self._evaluators, p('timeout').value, p('retries').value,
-                p('bag_dir').value if p('record').value else None, self.get_logger(),
-                p('record_joint_states').value,
-                self._recorders.open)
-        except DimoptError as e:
-            self.get_logger().error(f'run {run_id} not started: {e}')
+            msg = read_path(data)
+            path = path_from_msg(msg)
+        except Exception as e:            # noqa: BLE001 - any message: counted, not fatal
+            self.get_logger().warning(f'rejected path: {str(e)[:200]}')
             return
-        self.session = session
+        self.book.add(KnownPath(msg.path_id, path, path_digest(path), bytes(data),
+                                'dimopt/path', msg.header.frame_id))
 
-        def wanted():
-            path = self.path
-            return path if path is not None and path_id in ('', path[0].path_id) else None
-        deadline = time.monotonic() + p('path_timeout').value
-        while wanted() is None and time.monotonic() < deadline:
-            time.sleep(0.05)      # polling for the path this run asks for
-        t0 = time.monotonic()
-        nodes = self._handshake.wait(
-            run_id, p('timeout').value, self._evaluators,
-            lambda: all(self._subs[k].get_publisher_count() for k in ('path', 'profiles')),
-            self._pubs['candidates'].publish)
-        self.get_logger().debug(f'run {run_id}: graph ready after {time.monotonic() - t0:.3f} s')
-        path = wanted() or (None, b'')
-        session.run(path[0], TOPICS['path'], path[1], nodes)
-        self.session = None
-        self.get_logger().debug(f'messages taken so far: {dict(self.received)}')
+    def _on_nav(self, msg) -> None:
+        try:
+            path = path_from_nav(msg)
+            pid = nav_path_id(msg, path)
+            out = path_to_msg(path, pid, msg.header.frame_id or 'base_link')
+            raw = exact_cdr(out, serialize_message, deserialize_message)
+        except Exception as e:            # noqa: BLE001 - refused with the reason
+            self.get_logger().warning(f'rejected nav_msgs/Path: {str(e)[:200]}')
+            return
+        if self.book.add(KnownPath(pid, path, path_digest(path), raw, 'path_input',
+                                   out.header.frame_id)):
+            self.pubs['path'].publish(out)      # the dynamics nodes get it too
+
+    def _index(self) -> None:
+        infos = [path_info(e.path_id, e.path, e.source, e.frame_id) for e in self.book.entries()]
+        self.pubs['paths'].publish(path_index('', infos, self.get_clock().now().nanoseconds
+                                              * 1e-9))
+
+    def _on_profiles(self, batch: list) -> None:
+        job = self.worker.current
+        session = job.session if job is not None else None
+        taken = []
+        read = codec(self.params[LoopSettings]['wire_codec']).read_profile
+        for data in batch:
+            try:
+                p = read(data)
+            except DimoptError:
+                continue
+            if not self._handshake.on_profile(p.run_id, p.evaluator):
+                taken.append(p)
+        if session is not None and taken:
+            session.on_profiles(taken)
+
+    def _job(self, run_id: str, ids, weights, overrides: dict, goal_paths=(),
+             on_done=None, feedback=None) -> Job:
+        config = make_config(run_id, ids, weights, overrides, self.params, goal_paths)
+        return Job(config, on_done or (lambda msg: None), feedback)
+
+    def _refused(self, job, why: str):
+        run_id = job.run_id[:1024]        # a huge id is not echoed whole
+        msg = result_msg(run_id, None, 'failed', why, {}, '', '', '', 0.0, 0.0,
+                         self.get_clock().now().nanoseconds * 1e-9, '')
+        self.pubs['result'].publish(msg)
+        self.get_logger().warning(f'run {run_id or "-"} refused: {why}')
+        return msg
+
+    def _on_request(self, msg) -> None:
+        try:
+            job = self._job(msg.run_id or new_run_id(), msg.path_ids, msg.weights,
+                            overrides_from_msg(msg.settings))
+        except DimoptError as e:
+            self._refused(Job.failed(msg.run_id), str(e))
+            return
+        self.worker.submit(job)
+
+    def _goal_job(self, goal, on_done, feedback) -> Job:
+        try:
+            paths = []
+            for k, m in enumerate(goal.paths):
+                path = path_from_msg(m)
+                paths.append((m.path_id, path, exact_cdr(m, serialize_message,
+                                                         deserialize_message)))
+                self.book.add(KnownPath(m.path_id, path, path_digest(path), paths[-1][2],
+                                        'goal', m.header.frame_id))
+                self.pubs['path'].publish(m)
+            return self._job(goal.run_id or new_run_id(), goal.path_ids, goal.weights,
+                             overrides_from_msg(goal.settings), tuple(paths), on_done,
+                             feedback)
+        except DimoptError as e:
+            job = Job.failed(goal.run_id)
+            on_done(self._refused(job, str(e)))
+            return job
 
     def destroy_node(self) -> None:
-        if self.session is not None:
-            self.session.cancel('the optimiser node shut down')
+        self.worker.cancel_all('the optimiser node shut down')
+        self._goals.destroy()
         self._recorders.close()
         self._lane.close()
         super().destroy_node()

@@ -6,15 +6,18 @@
 Every recorded topic (or those named) is published again with the QoS it was recorded
 with, the CDR bytes unchanged, at the recorded log times divided by ``--rate`` and
 starting ``--start-offset`` seconds into the recording. Ends after the last message
-unless ``--loop``. With ``--wait-for-subscribers`` it starts once every replayed topic
-has a subscriber, and half a second more for the subscribers to discover it (as a test
-or a pipeline that must not miss the first message, or get it late, wants).
+unless ``--loop``. With ``--wait-for-subscribers`` it starts once every topic named by
+``--topics`` has a subscriber (without ``--topics``: once any replayed topic has one), and
+half a second more for the subscribers to discover it (as a test or a pipeline that must
+not miss the first message wants); after ``--wait-timeout`` seconds it starts anyway.
 A missing, truncated or corrupt file is one clear error line, exit 2.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
+import re
 import sys
 import threading
 import time
@@ -27,7 +30,7 @@ from rclpy.utilities import remove_ros_args
 from ..core.errors import InvalidParameterError
 from ..recording.qos import qos_from_yaml
 from ..recording.reader import read_bag
-from .runner import run_node
+from .main import run_node
 
 
 ACK_TIMEOUT = 5.0   # [s] how long the end waits for subscribers to acknowledge the data
@@ -36,16 +39,31 @@ ACK_TIMEOUT = 5.0   # [s] how long the end waits for subscribers to acknowledge 
 SETTLE = 0.5
 
 
+TYPE_NAME = re.compile(r'([a-z][a-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)')
+
+
 def message_class(type_name: str):
-    pkg, _, name = type_name.partition('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name.split('/')[-1])
+    """The message class of a recorded ``pkg/msg/Type`` (only names of that form)."""
+    found = TYPE_NAME.fullmatch(type_name)
+    if found is None:
+        raise InvalidParameterError('type', type_name, 'not a ROS message type name')
+    try:
+        return getattr(importlib.import_module(f'{found.group(1)}.msg'), found.group(2))
+    except (ImportError, AttributeError):
+        raise InvalidParameterError('type', type_name, 'not installed here') from None
 
 
 class ReplayNode(Node):
     def __init__(self, args) -> None:
         super().__init__('replay')
-        if not args.rate > 0:
-            raise InvalidParameterError('rate', args.rate, 'must be > 0')
+        if not (math.isfinite(args.rate) and args.rate > 0):
+            raise InvalidParameterError('--rate', args.rate, 'must be finite and > 0')
+        if not (math.isfinite(args.start_offset) and args.start_offset >= 0):
+            raise InvalidParameterError('--start-offset', args.start_offset,
+                                        'must be finite and >= 0')
+        if not (math.isfinite(args.wait_timeout) and args.wait_timeout >= 0):
+            raise InvalidParameterError('--wait-timeout', args.wait_timeout,
+                                        'must be finite and >= 0')
         bag = read_bag(args.file, decode=False)
         topics = set(args.topics or bag.channels)
         unknown = topics - set(bag.channels)
@@ -69,7 +87,12 @@ class ReplayNode(Node):
             self.done.set()
             return
         if self.args.wait_for_subscribers:
-            while not all(p.get_subscription_count() for p in self.pubs.values()):
+            every = all if self.args.topics else any
+            deadline = time.monotonic() + self.args.wait_timeout
+            while not every(p.get_subscription_count() for p in self.pubs.values()):
+                if time.monotonic() > deadline:
+                    self.get_logger().warning('no subscriber came: replaying anyway')
+                    break
                 if self.done.wait(0.05):
                     return
             if self.done.wait(SETTLE):
@@ -107,7 +130,9 @@ def parse(argv):
     p.add_argument('--start-offset', type=float, default=0.0,
                    help='seconds into the recording to start at')
     p.add_argument('--wait-for-subscribers', action='store_true',
-                   help='start once every replayed topic has a subscriber')
+                   help='start once the replayed topics have subscribers')
+    p.add_argument('--wait-timeout', type=float, default=60.0,
+                   help='seconds to wait for subscribers at most')
     return p.parse_args(argv)
 
 

@@ -1,100 +1,115 @@
-"""trajectory_node: publishes the task path (a triangular or trapezoidal straight line).
+"""trajectory_node: publishes the task's paths (triangular or trapezoidal straight lines).
 
-Publishes ``dimopt/path`` (dimopt_msgs/CartesianPath, latched) and ``dimopt/path_viz``
-(nav_msgs/Path, latched). A parameter change at run time is validated first (a bad value
-is refused with a reason and the old path stays); an accepted one republishes the path
-with a new path id.
+Publishes ``dimopt/path`` (dimopt_msgs/CartesianPath, latched: the last 32 paths) and
+``dimopt/path_viz`` (nav_msgs/Path, latched). One path from its parameters, or with
+``task_file`` the paths of a task file (several moves, side by side). Its parameters
+``path_ids`` and ``weights`` say which paths it publishes now (a run that names no path
+takes them). A parameter change is validated first (refused with the reason, the old
+paths stay); an accepted one republishes under new path ids. Bad parameters at start-up
+end the node with the reason (exit code 2).
 """
 from __future__ import annotations
 
-import math
 import sys
 import uuid
 
-from dimopt_msgs.msg import CartesianPath
-from nav_msgs.msg import Path as NavPath
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from ..conversions import path_to_msg, path_to_nav
-from ..core.errors import DimoptError, InvalidParameterError
+from ..core.errors import DimoptError
 from ..core.kinematics import path_geometry
-from ..core.trajectory import MAX_SAMPLES, PathSpec, make_path
-from ..interfaces import LATCHED_QOS, TOPIC_PATH, TOPIC_PATH_VIZ
-from ..params import accept, declare, refuse, values
-from .runner import run_node
+from ..core.trajectory import make_path
+from ..loop.config import TrajectorySettings
+from ..wire import topics
+from ..wire.paths import path_to_msg, path_to_nav
+from .main import run_node
+from .params import accept, declare_settings, refuse, values
 
-PARAMS = ('start', 'goal', 'profile', 'duration', 'peak_speed', 'acceleration', 'samples',
-          'frame_id', 'a1', 'max_reach')
+OWN = ('path_ids', 'weights')     # set by the node itself
 
 
-def spec_from_params(p: dict) -> PathSpec:
-    """The path spec of the parameters (0 means 'not given' for the timing values)."""
-    def opt(name):
-        return None if p[name] == 0.0 else p[name]
-    spec = PathSpec(tuple(p['start']), tuple(p['goal']), duration=opt('duration'),
-                    peak_speed=opt('peak_speed'), acceleration=opt('acceleration'),
-                    samples=p['samples'], profile=p['profile'])
-    j2 = (0.0, 0.0, p['a1'])
-    for name in ('start', 'goal'):
-        d = math.dist(getattr(spec, name), j2)
-        if d > p['max_reach']:
-            raise InvalidParameterError(name, list(getattr(spec, name)),
-                                        f'{d:.6g} m from joint 2, beyond max_reach '
-                                        f'{p["max_reach"]:g} m of the design bounds')
-    return spec
+def task_paths(settings: TrajectorySettings, task_file: str) -> list:
+    """``[(path, weight)]`` of the parameters, or of the task file."""
+    if task_file:
+        from ..core.task import load_task
+        loaded = load_task(task_file)
+        return [(make_path(p.spec) if hasattr(p, 'spec') else p, p.weight)
+                for p in loaded.task.paths]
+    return [(make_path(settings.spec()), 1.0)]
 
 
 class TrajectoryNode(Node):
     def __init__(self) -> None:
         super().__init__('trajectory_node')
-        declare(self, 'start', [1.5, 0.0, 1.0], 'start point [m] (x, y, z), base frame')
-        declare(self, 'goal', [1.5, 1.0, 1.0], 'goal point [m] (x, y, z), base frame')
-        declare(self, 'profile', 'triangular', 'speed profile: triangular or trapezoidal')
-        declare(self, 'duration', 1.0, 'task time T [s]; 0 = not given', 0.0, 1e6)
-        declare(self, 'peak_speed', 0.0, 'peak speed [m/s]; 0 = not given', 0.0, 1e6)
-        declare(self, 'acceleration', 0.0, 'acceleration limit [m/s^2]; 0 = not given',
-                0.0, 1e6)
-        declare(self, 'samples', 101, 'number of instants N', 2, MAX_SAMPLES)
-        declare(self, 'frame_id', 'base_link', 'frame of the published paths')
-        declare(self, 'a1', 1.0, 'length of link 1 [m]: joint 2 is at (0, 0, a1)', 1e-6, 1e3)
-        declare(self, 'max_reach', 10.0, 'largest distance from joint 2 a design may reach '
-                '[m] (the design bounds)', 1e-6, 1e6)
-        self._token = uuid.uuid4().hex[:8]
-        self._count = 0
-        self._pub = self.create_publisher(CartesianPath, TOPIC_PATH, LATCHED_QOS)
-        self._viz = self.create_publisher(NavPath, TOPIC_PATH_VIZ, LATCHED_QOS)
+        self._names = declare_settings(self, TrajectorySettings)
+        self.declare_parameter('task_file', '', ParameterDescriptor(
+            description='a task file (YAML) whose paths to publish instead; empty = one '
+                        'path from the parameters'))
+        for name, kind in (('path_ids', Parameter.Type.STRING_ARRAY),
+                           ('weights', Parameter.Type.DOUBLE_ARRAY)):
+            self.declare_parameter(name, kind, ParameterDescriptor(
+                description=f'the {name[:-1]} of every path published now (set by the '
+                            'node; read only)'))
+        self._token, self._count, self._own = uuid.uuid4().hex[:8], 0, False
+        self._pub = self.create_publisher(topics.PATH.type, topics.PATH.name, topics.PATH.qos)
+        self._viz = self.create_publisher(topics.PATH_VIZ.type, topics.PATH_VIZ.name,
+                                          topics.PATH_VIZ.qos)
+        self._paths = self._check(values(self, TrajectorySettings, self._names),
+                                  self.get_parameter('task_file').value)   # raises: exit 2
         self.add_on_set_parameters_callback(self._validate)
-        self.add_post_set_parameters_callback(lambda _params: self._publish())
+        self.add_post_set_parameters_callback(self._changed)
         self._publish()
 
-    def _check(self, p: dict) -> PathSpec:
-        spec = spec_from_params(p)
-        path_geometry(make_path(spec))   # refuses a path through the z0 axis
-        return spec
+    def _check(self, p: dict, task_file: str) -> list:
+        paths = task_paths(TrajectorySettings(**p), task_file)
+        for path, _ in paths:
+            path_geometry(path)          # refuses a path through the z0 axis
+        return paths
 
     def _validate(self, params):
+        if self._own:
+            return accept()
+        if any(p.name in OWN for p in params):
+            return refuse('path_ids and weights are set by the node (read only)')
+        task_file = next((p.value for p in params if p.name == 'task_file'),
+                         self.get_parameter('task_file').value)
         try:
-            self._check(values(self, PARAMS, params))
-        except (DimoptError, TypeError, ValueError) as e:
+            self._pending = self._check(values(self, TrajectorySettings, self._names, params),
+                                        task_file)
+        except (DimoptError, OSError, TypeError, ValueError) as e:
             self.get_logger().warning(f'parameter change refused: {e}')
             return refuse(str(e))
         return accept()
 
+    def _changed(self, params) -> None:
+        if not self._own:
+            self._paths = self._pending
+            self._publish()
+
     def _publish(self) -> None:
-        p = values(self, PARAMS)
-        try:
-            spec = self._check(p)
-        except DimoptError as e:
-            self.get_logger().error(f'no path published: {e}')
-            return
         self._count += 1
-        path_id = f'{self._token}-{self._count}'
-        path = make_path(spec)
+        frame = self.get_parameter('frame_id').value
         now = self.get_clock().now().nanoseconds * 1e-9
-        self._pub.publish(path_to_msg(path, path_id, p['frame_id'], now))
-        self._viz.publish(path_to_nav(path, p['frame_id'], now))
-        self.get_logger().info(f'published path {path_id}: {spec.start} -> {spec.goal}, '
-                               f'{path.samples} samples over {path.duration:.6g} s')
+        ids = []
+        for k, (path, weight) in enumerate(self._paths):
+            suffix = f'-{k + 1}' if len(self._paths) > 1 else ''
+            path_id = f'{self._token}-{self._count}{suffix}'
+            self._pub.publish(path_to_msg(path, path_id, frame, now))
+            ids.append(path_id)
+        self._viz.publish(path_to_nav(self._paths[0][0], frame, now))
+        self._own = True
+        try:
+            self.set_parameters([Parameter('path_ids', value=ids),
+                                 Parameter('weights', value=[float(w) for _, w in
+                                                             self._paths])])
+        finally:
+            self._own = False
+        first = self._paths[0][0]
+        self.get_logger().info(f'published {len(ids)} path(s) {", ".join(ids)}: '
+                               f'{first.positions[0].tolist()} -> '
+                               f'{first.positions[-1].tolist()}, {first.samples} rows over '
+                               f'{first.duration:.6g} s')
 
 
 def main(args=None) -> int:

@@ -41,19 +41,30 @@ def _qos_yaml(key: str) -> str:       # yaml.safe_dump costs ~0.5 ms: once per p
 def qos_from_yaml(text: str) -> QoSProfile:
     """The first profile of an ``offered_qos_profiles`` string (defaults where absent)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-    items = yaml.safe_load(text) or [{}]
-    item = items[0]
+    try:
+        items = yaml.safe_load(text) or [{}]
+    except yaml.YAMLError:
+        items = [{}]
+    item = items[0] if isinstance(items, list) and items and isinstance(items[0], dict) \
+        else {}
 
     def policy(enum, key, default):
         value = item.get(key, default)
-        if isinstance(value, int):
-            return enum(value)
+        if isinstance(value, int) and not isinstance(value, bool):
+            try:
+                return enum(value)
+            except ValueError:
+                return enum[default.upper()]
         return enum[str(value).upper()] if str(value).upper() in enum.__members__ else \
             enum[default.upper()]
 
     history = policy(HistoryPolicy, 'history', 'keep_last')
     if history == HistoryPolicy.KEEP_ALL:
         history = HistoryPolicy.KEEP_LAST
-    return QoSProfile(history=history, depth=max(1, int(item.get('depth', 10) or 10)),
+    try:
+        depth = min(max(1, int(item.get('depth', 10) or 10)), 100_000)
+    except (TypeError, ValueError):
+        depth = 10
+    return QoSProfile(history=history, depth=depth,
                       reliability=policy(ReliabilityPolicy, 'reliability', 'reliable'),
                       durability=policy(DurabilityPolicy, 'durability', 'volatile'))

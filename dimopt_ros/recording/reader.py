@@ -1,21 +1,26 @@
-"""Reading recorded runs back, without ROS: messages decoded from the file's own schemas.
+"""Reading recorded runs back, without ROS: every record read and checked (chunk CRCs,
+record sizes), messages decoded by mcap-ros2-support from the schema text in the file.
 
-:func:`read_bag` loads a whole (small) MCAP file: its channels, its metadata records and
-its messages in log-time order, each decoded by mcap-ros2-support from the schema text in
-the file and kept with its raw CDR bytes. A file that is not MCAP, truncated or corrupt
-raises :class:`~dimopt_ros.recording.errors.BagError` with the reason.
+:func:`read_bag` loads a whole MCAP file: its channels, metadata records and messages in
+log-time order, each kept with its raw CDR bytes. A file that is not MCAP, truncated,
+unfinished or corrupt (a chunk whose CRC does not match is named by its number and
+offset) raises :class:`~dimopt_ros.recording.errors.BagError` with the reason.
 """
 from __future__ import annotations
 
+import io
 import json
 import os
 from dataclasses import dataclass, field
+from typing import Iterator, Optional
 
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
-from mcap_ros2.decoder import DecoderFactory
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from .errors import BagError
+
+MAGIC = b'\x89MCAP0\r\n'
+MAX_CHUNK = 1 << 30         # bytes a chunk may claim uncompressed, at most
 
 
 @dataclass(frozen=True)
@@ -24,7 +29,7 @@ class BagMessage:
     type_name: str
     log_time: int           # [ns]
     data: bytes             # CDR, as DDS carried it
-    decoded: object         # attributes as the message's fields
+    decoded: object         # attributes as the message's fields (None if not decoded)
 
 
 @dataclass(frozen=True)
@@ -37,6 +42,10 @@ class Bag:
     def on(self, topic: str) -> list:
         return [m for m in self.messages if m.topic == topic]
 
+    def ending(self, suffix: str) -> list:
+        """Messages on the topics whose name ends with ``suffix`` (any namespace)."""
+        return [m for m in self.messages if m.topic.endswith(suffix)]
+
     def run_metadata(self) -> dict:
         """The ``dimopt.run`` and ``dimopt.outcome`` records, JSON values decoded."""
         out = {}
@@ -47,9 +56,6 @@ class Bag:
                 except ValueError:
                     out[k] = v
         return out
-
-
-MAGIC = b'\x89MCAP0\r\n'
 
 
 def is_finished(path: str) -> bool:
@@ -65,86 +71,114 @@ def is_finished(path: str) -> bool:
         return False
 
 
+class DamagedChunk(BagError):
+    """A chunk whose contents do not match its CRC (or cannot be decompressed)."""
+
+    def __init__(self, path: str, number: int, offset: int, reason: str) -> None:
+        self.number, self.offset = number, offset
+        super().__init__(f'{path}: chunk {number} at byte {offset} is corrupt ({reason})')
+
+
+def _without_zeros(f):
+    """The file, or if it does not end with the closing magic, its bytes up to the last
+    non-zero byte: an unfinished recording ends in the room reserved for it (zeros),
+    which would read as endless empty records."""
+    size = f.seek(0, os.SEEK_END)
+    f.seek(max(0, size - 8))
+    finished = f.read(8) == MAGIC
+    f.seek(0)
+    if finished:
+        return f
+    data = f.read()
+    return io.BytesIO(data[:len(data.rstrip(b'\0'))])
+
+
+def records(path: str, f, skip_damaged: Optional[list] = None) -> Iterator:
+    """Every record of the open file ``f``, chunks broken up with their CRCs checked (and
+    the data section's CRC). A damaged chunk raises :class:`DamagedChunk`, or with
+    ``skip_damaged`` (a list) is appended to it and left out (the data section's CRC then
+    unchecked: it fails with any damaged chunk). The first unreadable byte raises
+    BagError."""
+    f = _without_zeros(f)
+    size = f.seek(0, os.SEEK_END)
+    f.seek(0)
+    stream = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=size,
+                          validate_crcs=skip_damaged is None)     # with the data section's
+    number = 0
+    it = stream.records
+    while True:
+        offset = f.tell()
+        try:
+            record = next(it)
+        except StopIteration:
+            return
+        except Exception as e:      # noqa: BLE001 - any failure to parse is a bad file
+            raise BagError(f'{path}: unreadable at byte {offset} ({type(e).__name__}: '
+                           f'{e})') from None
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        number += 1
+        try:
+            if record.uncompressed_size > MAX_CHUNK:
+                raise ValueError(f'claims {record.uncompressed_size} bytes')
+            inner = breakup_chunk(record, validate_crc=True)
+        except Exception as e:      # noqa: BLE001 - CRC, compression, records inside
+            damaged = DamagedChunk(path, number, offset, f'{type(e).__name__}: {e}')
+            if skip_damaged is None:
+                raise damaged from None
+            skip_damaged.append(damaged)
+            continue
+        yield from inner
+
+
 def read_bag(path: str, decode: bool = True) -> Bag:
     """Read a whole MCAP file; raise BagError if it is not a complete, valid one."""
     if not os.path.isfile(path):
         raise BagError(f'{path}: no such file')
+    from mcap_ros2.decoder import DecoderFactory
+    factory = DecoderFactory()
+    schemas: dict = {}
+    channels: dict = {}
+    decoders: dict = {}
+    metadata: dict = {}
+    messages: list = []
+    finished = False
+    hint = f'; if the recording was cut short, try: dimopt recover {path} OUT.mcap'
     try:
         with open(path, 'rb') as f:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()] if decode else [])
-            summary = reader.get_summary()
-            if summary is None:
-                raise BagError(f'{path}: no summary (the recording was not finished); '
-                               f'recover it with: dimopt recover {path} OUT.mcap')
-            channels = {c.topic: (summary.schemas[c.schema_id].name, dict(c.metadata))
-                        for c in summary.channels.values()}
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            messages = []
-            if decode:
-                for schema, channel, message, decoded in reader.iter_decoded_messages(
-                        log_time_order=True):
-                    messages.append(BagMessage(channel.topic, schema.name, message.log_time,
-                                               message.data, decoded))
-            else:
-                for schema, channel, message in reader.iter_messages(log_time_order=True):
-                    messages.append(BagMessage(channel.topic, schema.name, message.log_time,
-                                               message.data, None))
-    except BagError:
-        raise
-    except Exception as e:      # any failure to parse an untrusted file is a bad file
-        raise BagError(f'{path}: not a readable MCAP file ({type(e).__name__}: {e}); if '
-                       f'the recording was cut short, try: dimopt recover {path} '
-                       f'OUT.mcap') from None
-    return Bag(path, channels, metadata, messages)
-
-
-def recover(src: str, dst: str) -> dict:
-    """Copy every complete record of a cut-short MCAP file into a new, finished one.
-
-    Reads ``src`` record by record (no index needed) up to the first damaged or missing
-    byte; returns counts of what was kept.
-    """
-    from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.writer import CompressionType, Writer
-    if not os.path.isfile(src):
-        raise BagError(f'{src}: no such file')
-    kept = {'messages': 0, 'metadata': 0, 'stopped_at': 'end of file'}
-    schema_ids, channel_ids = {}, {}
-    with open(src, 'rb') as f, open(dst, 'wb') as out:
-        writer = Writer(out, compression=CompressionType.ZSTD)
-        stream = StreamReader(f, skip_magic=False, emit_chunks=False)
-        records = stream.records
-        started = False
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except Exception as e:      # the first damaged byte ends the recovery
-                kept['stopped_at'] = f'{type(e).__name__}: {e}'
-                break
-            if not started:
-                writer.start(profile=getattr(record, 'profile', 'ros2'),
-                             library='dimopt recover')
-                started = True
-            if isinstance(record, Schema) and record.id not in schema_ids:
-                schema_ids[record.id] = writer.register_schema(
-                    name=record.name, encoding=record.encoding, data=record.data)
-            elif isinstance(record, Channel) and record.id not in channel_ids:
-                channel_ids[record.id] = writer.register_channel(
-                    topic=record.topic, message_encoding=record.message_encoding,
-                    schema_id=schema_ids.get(record.schema_id, 0),
-                    metadata=dict(record.metadata))
-            elif isinstance(record, Message) and record.channel_id in channel_ids:
-                writer.add_message(channel_id=channel_ids[record.channel_id],
-                                   log_time=record.log_time, data=record.data,
-                                   publish_time=record.publish_time,
-                                   sequence=record.sequence)
-                kept['messages'] += 1
-            elif isinstance(record, Metadata):
-                writer.add_metadata(record.name, dict(record.metadata))
-                kept['metadata'] += 1
-        if not started:
-            raise BagError(f'{src}: no MCAP header: nothing to recover')
-        writer.finish()
-    return kept
+            for record in records(path, f):
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    ch = channels.get(record.channel_id)
+                    if ch is None:
+                        raise BagError(f'{path}: a message on unknown channel '
+                                       f'{record.channel_id}')
+                    schema = schemas.get(ch.schema_id)
+                    decoded = None
+                    if decode:
+                        if ch.id not in decoders:
+                            decoders[ch.id] = factory.decoder_for(ch.message_encoding, schema)
+                        if decoders[ch.id] is not None:
+                            decoded = decoders[ch.id](record.data)
+                    messages.append(BagMessage(ch.topic, schema.name if schema else '',
+                                               record.log_time, record.data, decoded))
+                elif isinstance(record, Footer):
+                    finished = True
+    except BagError as e:
+        raise BagError(str(e) + (hint if 'recover' not in str(e) else '')) from None
+    except Exception as e:      # noqa: BLE001 - a message its schema cannot decode
+        raise BagError(f'{path}: not a readable MCAP file ({type(e).__name__}: {e})'
+                       + hint) from None
+    if not finished:
+        raise BagError(f'{path}: no footer (the recording was not finished); recover it '
+                       f'with: dimopt recover {path} OUT.mcap')
+    messages.sort(key=lambda m: m.log_time)
+    return Bag(path, {c.topic: (schemas[c.schema_id].name if c.schema_id in schemas else '',
+                                dict(c.metadata)) for c in channels.values()},
+               metadata, messages)

@@ -1,117 +1,97 @@
-"""A sweep through the ROS graph: one trajectory node, N dynamics nodes, one optimiser.
+"""A sweep through the ROS graph: N dynamics nodes and one optimiser; each case is an
+Optimize goal carrying its paths, weights, torque limits and settings, so the dynamics
+nodes share its evaluations. Rows are the same as
+:func:`~dimopt_ros.study.sweep.solve_case`'s; every run is recorded to ``<out>/bags``.
 
-For each case the trajectory node's parameters are set to the case's path (it publishes
-it with a new path id), then a run is requested on that path id; the dynamics nodes share
-its evaluations. Rows are the same as :func:`~dimopt_ros.study.sweep.solve_case`'s, and
-the optimiser records every run to ``<out>/bags``.
+The nodes run in a namespace of the sweep's own (``/dimopt_sweep_<hex>`` unless given),
+so that they never meet another graph of the same ROS domain; they end with the sweep,
+even when it is killed (Linux's parent-death signal). A case interrupted by a kill is
+run again under a fresh run id when the sweep resumes.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
-import time
 import uuid
+from pathlib import Path as FsPath
+from typing import Optional
 
-from ..bringup import executable, ros_args, stop_processes
+from ..core.errors import DimoptError
+from ..core.search import SearchSettings
+from ..graph import Graph, NodeSpec
 from .presets import StudyCase
+
+# the search settings a goal carries (wire/goals.run_settings); the others are the
+# optimiser's parameters, set once for the whole sweep
+CARRIED = ('method', 'objective', 'a1', 'optimize_a1', 'margin', 'seed', 'max_evaluations')
+
+
+def node_settings(cases: list[StudyCase]) -> dict:
+    """The optimiser's parameters for the search settings a goal cannot carry (those
+    differing from the defaults); all cases must agree on them."""
+    default = SearchSettings()
+    out: dict = {}
+    first = None
+    for sc in cases:
+        s = sc.case.search
+        fixed = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)
+                 if f.name not in CARRIED}
+        if first is None:
+            first = fixed
+        elif fixed != first:
+            diff = sorted(k for k in fixed if fixed[k] != first[k])
+            raise DimoptError(f'graph sweep: the cases differ in {", ".join(diff)}, which a '
+                              'goal cannot carry: run them in-process (--graph 0)')
+    for k, v in (first or {}).items():
+        if v != getattr(default, k) and v is not None:
+            out[k] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 def graph_rows(cases: list[StudyCase], out: str, dynamics_nodes: int, keep, done: dict,
-               timeout: float = 300.0) -> None:
+               timeout: float = 300.0, namespace: Optional[str] = None) -> None:
     """Solve the cases not in ``done`` through a graph it starts and stops; ``keep(row)``
     is called for each finished case."""
-    import subprocess
-
     import rclpy
-    from dimopt_msgs.msg import CartesianPath, OptimizationResult, RunRequest
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
+    from rclpy.signals import SignalHandlerOptions
 
-    from ..conversions import result_from_msg
-    from ..interfaces import LATCHED_QOS, TOPIC_PATH, TOPIC_RESULT, TOPIC_RUN_REQUEST
+    from ..client import OptimizerClient
+    from ..core.errors import DimoptError
+    from ..wire.goals import goal, run_settings
+    from .sweep import result_row
     todo = [c for c in cases if c.case_id not in done]
     if not todo:
         return
-    logs = os.path.join(out, 'logs')
-    os.makedirs(logs, exist_ok=True)
-    first = todo[0].case
-    specs = [('trajectory_node', 'trajectory_node', {'samples': first.path.samples})]
-    specs += [('dynamics_node', f'dynamics_node_{i + 1}', {'stream_joint_states': False})
-              for i in range(dynamics_nodes)]
-    specs += [('optimizer_node', 'optimizer_node',
-               {'bag_dir': os.path.abspath(os.path.join(out, 'bags'))})]
-    procs = []
-    for exe, name, params in specs:
-        with open(os.path.join(logs, f'{name}.log'), 'w') as log:
-            procs.append(subprocess.Popen([executable(exe)] + ros_args(name, params),
-                                          stdout=log, stderr=subprocess.STDOUT))
-    from rclpy.signals import SignalHandlerOptions
+    namespace = namespace or f'/dimopt_sweep_{uuid.uuid4().hex[:8]}'
+    specs = [NodeSpec('dynamics_node', f'dynamics_node_{i + 1}', {'stream_joint_states': False})
+             for i in range(dynamics_nodes)]
+    specs.append(NodeSpec('optimizer_node', 'optimizer_node',
+                          {'bag_dir': os.path.abspath(os.path.join(out, 'bags')),
+                           'record_joint_states': 'off',
+                           'min_evaluators': dynamics_nodes, **node_settings(todo)}))
     context = rclpy.Context()      # SIGINT stays the sweep's: it stops between cases
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f'dimopt_sweep_{uuid.uuid4().hex[:6]}', context=context)
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(node)
-    paths, results = {}, {}
-    node.create_subscription(CartesianPath, TOPIC_PATH,
-                             lambda m: paths.__setitem__('latest', m), LATCHED_QOS)
-    node.create_subscription(OptimizationResult, TOPIC_RESULT,
-                             lambda m: results.__setitem__(m.run_id, m), LATCHED_QOS)
-    request = node.create_publisher(RunRequest, TOPIC_RUN_REQUEST, 10)
-    client = AsyncParameterClient(node, 'trajectory_node')
-
-    def spin_until(cond, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f'graph sweep: no {what} within {timeout:g} s; see {logs}')
-            ex.spin_once(timeout_sec=0.05)
-
+    node = rclpy.create_node(f'dimopt_sweep_{uuid.uuid4().hex[:6]}', namespace=namespace,
+                             context=context)
+    logs = FsPath(out) / 'logs'
+    client = None
     try:
-        spin_until(lambda: client.services_are_ready() and request.get_subscription_count()
-                   and 'latest' in paths, 'trajectory and optimiser nodes')
-        for sc in todo:
-            spec = sc.case.path
-            old = paths['latest'].path_id
-            future = client.set_parameters([
-                Parameter('start', value=list(spec.start)),
-                Parameter('goal', value=list(spec.goal)),
-                Parameter('duration', value=float(spec.timing()[0])),
-                Parameter('samples', value=spec.samples)])
-            spin_until(future.done, 'parameter answer')
-
-            refused = [r.reason for r in future.result().results if not r.successful]
-            if refused:
-                keep({'case_id': sc.case_id, **sc.labels, 'settings': sc.case.to_dict(),
-                      'error': '; '.join(refused)})
-                continue
-
-            def is_new() -> bool:
-                p = paths['latest']
-                return p.path_id != old and (p.goal.x, p.goal.y, p.goal.z) == spec.goal \
-                    and len(p.times) == spec.samples
-
-            spin_until(is_new, 'new path')
-            m = sc.case.material
-            request.publish(RunRequest(run_id=sc.case_id, path_id=paths['latest'].path_id,
-                                       gravity=m.gravity, margin=sc.case.search.margin,
-                                       a1=sc.case.search.a1, seed=sc.case.search.seed,
-                                       method=sc.case.search.method))
-            spin_until(lambda: sc.case_id in results, f'result of {sc.case_id}')
-            r = result_from_msg(results[sc.case_id])
-            row = {'case_id': sc.case_id, **sc.labels, 'settings': sc.case.to_dict()}
-            if r['success']:
-                links = r['links']
-                row.update(a1=links[0], a2=links[1], a3=links[2], ratio=r['ratio'],
-                           objective=r['objective'], evaluations=r['evaluations'],
-                           converged=r['converged'], far_distance=r['far_distance'],
-                           near_distance=r['near_distance'],
-                           stretch=(links[1] + links[2]) / r['far_distance'], error='',
-                           evaluations_per_node=r['evaluations_per_node'])
-            else:
-                row['error'] = r['message']
-            keep(row)
+        with Graph(specs, logs, namespace) as graph:
+            client = OptimizerClient(node, watch=graph.failed)
+            for sc in todo:
+                case = sc.case
+                run_id = f'{sc.case_id}-{uuid.uuid4().hex[:6]}'    # fresh: a resume
+                task = case.task
+                try:
+                    r = client.optimize(goal(
+                        run_id, task.sampled(), weights=task.weights,
+                        settings=run_settings(case.search, case.material,
+                                              task.torque_limits)), timeout=timeout)
+                except DimoptError as e:
+                    raise RuntimeError(f'graph sweep: {e}; see {logs}') from None
+                keep(result_row(sc, r, run_id))
     finally:
-        ex.shutdown()
+        if client is not None:
+            client.executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-        stop_processes(procs)

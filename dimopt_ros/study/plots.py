@@ -11,17 +11,24 @@ from collections import defaultdict
 import matplotlib
 import numpy as np
 
+from ..core.kinematics import joint_positions
+
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
 
 def _save(fig, path: str) -> str:
     """Write ``fig`` as PNG; its axes' labels go into the PNG's Description text so that
-    a reader can check every axis is labelled."""
+    a reader can check every axis is labelled. An axis without both labels is an error
+    (ValueError), not a figure."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.tight_layout()
     labels = [{'title': ax.get_title(), 'x': ax.get_xlabel(), 'y': ax.get_ylabel()}
               for ax in fig.axes if ax.get_label() != '<colorbar>']
+    bare = [a for a in labels if not (a['x'] and a['y'])]
+    if bare:
+        plt.close(fig)
+        raise ValueError(f'{path}: axes without a label: {bare}')
     fig.savefig(path, dpi=90, metadata={'Description': json.dumps(labels),
                                         'Software': 'dimopt_ros'})
     plt.close(fig)
@@ -126,4 +133,113 @@ def convergence(evaluations, best, path: str) -> str:
     ax.set_yscale('log')
     ax.grid(alpha=0.3)
     ax.set_title('convergence')
+    return _save(fig, path)
+
+
+OBJECTIVE_LABELS = {'effort': 'U = int |tau|^2 dt [N^2 m^2 s]', 'peak': 'peak |tau| [N m]',
+                    'rms': 'rms torque [N m]', 'energy': 'energy int |tau qd| dt [J]'}
+
+
+def objective_label(name: str) -> str:
+    return OBJECTIVE_LABELS.get(name, f'objective {name}')
+
+
+def task_sweep(rows, keys, units: dict, objective_name: str, path: str) -> str:
+    """The optimum (a2, a3 and the objective) against each swept value: one row of axes
+    per key, one line per combination of the other keys' values."""
+    rs = [r for r in rows if r.get('study') == 'task' and not r.get('error')]
+    keys = list(keys)
+    fig, axes = plt.subplots(max(1, len(keys)), 3, figsize=(12, 3.3 * max(1, len(keys))),
+                             squeeze=False)
+    quantities = (('a2', 'a2 [m]'), ('a3', 'a3 [m]'),
+                  ('objective', objective_label(objective_name)))
+    for i, key in enumerate(keys):
+        others = [k for k in keys if k != key]
+        series = defaultdict(list)
+        for r in rs:
+            series[tuple(r.get(k) for k in others)].append(r)
+        for j, (q, label) in enumerate(quantities):
+            ax = axes[i, j]
+            for combo, group in sorted(series.items(), key=lambda kv: str(kv[0])):
+                group = sorted(group, key=lambda r: r[key])
+                name = ', '.join(f'{k} = {v:g}' for k, v in zip(others, combo)) or 'optimum'
+                ax.plot([r[key] for r in group], [r[q] for r in group], marker='o',
+                        label=name)
+            ax.set_xlabel(f'{key} [{units.get(key, "-")}]')
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+            ax.set_title(f'optimal {q} vs {key}')
+            if j == 0 and len(series) > 1:
+                ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def pareto(front: dict, path: str) -> str:
+    """The front of the objective against the mass of links 2 and 3, and the designs
+    along it (a2, a3 against the mass)."""
+    pts = [p for p in front['points'] if not p['error']]
+    mass = np.array([p['mass'] for p in pts])
+    obj = np.array([p['objective'] for p in pts])
+    conv = np.array([p['converged'] for p in pts], dtype=bool)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.8))
+    ax.plot(mass, obj, '-', color='0.6')
+    ax.plot(mass[conv], obj[conv], 'o', color='tab:blue', label='converged optimum')
+    if (~conv).any():
+        ax.plot(mass[~conv], obj[~conv], 'x', color='tab:red', ms=10, label='not converged')
+    free = front['unconstrained']
+    if not free['error']:
+        ax.plot([free['mass']], [free['objective']], '*', color='tab:orange', ms=16,
+                label='unconstrained optimum')
+    limit = front['reach_limit'] * front['mass_per_length']
+    ax.axvline(limit, color='tab:red', ls=':', label='reach limit (a2 + a3 = d_far)')
+    ax.set_xlabel('mass of links 2 and 3, rho (a2 + a3) [kg]')
+    ax.set_ylabel(objective_label(front['objective_name']))
+    ax.set_title('trade-off: objective vs mass (each point an optimum with a2 + a3 <= s_k)')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    bx.plot(mass, [p['a2'] for p in pts], 'o-', label='a2')
+    bx.plot(mass, [p['a3'] for p in pts], 's-', label='a3')
+    bx.set_xlabel('mass of links 2 and 3, rho (a2 + a3) [kg]')
+    bx.set_ylabel('link length [m]')
+    bx.set_title('the optimal designs along the front')
+    bx.grid(alpha=0.3)
+    bx.legend(fontsize=8)
+    return _save(fig, path)
+
+
+arm_points = joint_positions    # [m] base, joint 2, joint 3 and the tool point of the arm
+
+
+def arm_snapshots(links, times, q, positions, path: str, title: str = '') -> str:
+    """The arm at the instants ``times`` (rows of ``q``): a side view in joint 1's plane
+    (radial distance from z0 against height: links 2 and 3 as they bend) and a top view,
+    with the path."""
+    pts = arm_points(links, q)                            # (K, 4, 3)
+    positions = np.asarray(positions, dtype=float)
+    colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(times)))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5.2))
+    q1 = np.asarray(q, dtype=float)[:, 0]
+    for k, t in enumerate(times):
+        p = pts[k]
+        # side view: the coordinate along joint 1's direction (u1 = (cos q1, sin q1, 0))
+        u = p[:, 0] * np.cos(q1[k]) + p[:, 1] * np.sin(q1[k])
+        ax.plot(u[1:], p[1:, 2], '-o', color=colours[k], lw=3, ms=5, label=f't = {t:.3g} s')
+        bx.plot(p[1:, 0], p[1:, 1], '-o', color=colours[k], lw=3, ms=5, label=f't = {t:.3g} s')
+    ax.plot([0.0, 0.0], [0.0, float(links[0])], '-', color='0.4', lw=5, label='link 1')
+    r = np.hypot(positions[:, 0], positions[:, 1])
+    ax.plot(r, positions[:, 2], '--', color='k', lw=1, label='path')
+    bx.plot(positions[:, 0], positions[:, 1], '--', color='k', lw=1, label='path')
+    bx.plot([0.0], [0.0], 's', color='0.4', ms=8, label='z0 axis')
+    ax.set_xlabel('distance from the z0 axis in joint 1\'s plane [m]')
+    ax.set_ylabel('height z [m]')
+    ax.set_title('side view (links 2 and 3 in joint 1\'s plane)')
+    bx.set_xlabel('x [m]')
+    bx.set_ylabel('y [m]')
+    bx.set_title('top view')
+    for a in (ax, bx):
+        a.set_aspect('equal', adjustable='datalim')
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7, loc='best')
+    if title:
+        fig.suptitle(title)
     return _save(fig, path)

@@ -1,13 +1,9 @@
-# A request to the optimiser node to start one run with these settings.
-# Zero or empty fields take the optimiser node's parameter values.
+# A request to the optimiser node to start one run (the topic form of the Optimize
+# action, without feedback or cancel). Every request is answered on dimopt/result (and
+# dimopt/status), also when it is refused.
 
 std_msgs/Header header
-string run_id               # empty: the optimiser makes one
-string path_id              # run on this path (waits for it); empty = the latest path
-string method               # dfp, slsqp or global
-string objective_name       # effort (U), peak, rms or energy
-float64 a1                  # [m] fixed length of link 1
-float64 gravity             # [m/s^2] along -z0; negative = use the parameter
-string elbow                # 'up' or 'down'
-float64 margin              # fraction of reach kept clear; negative = use the parameter
-int64 seed
+string run_id               # empty: the optimiser makes one (letters, digits, '_', '-', '.')
+string[] path_ids           # paths on dimopt/path; empty = the trajectory node's current path
+float64[] weights           # one weight > 0 per path id; empty = all 1
+RunSettings settings        # unset fields take the optimiser node's parameters

@@ -1,0 +1,80 @@
+"""Before a run: have both ends of the loop's topics matched? Discovery alone does not mean
+that, and what is sent before is lost. Each dynamics node gets a ping (a candidate of run
+``<run id>#ping`` addressed to it); it is ready once its answer came back.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..core.evaluate import Material
+from ..wire.candidates import candidate_cdr
+
+
+def names(infos) -> set:
+    return {f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos}
+
+
+def dynamics_nodes(node, candidates_topic: str, profiles_topic: str) -> list:
+    """Fully qualified names of the dynamics nodes ``node`` sees: those that listen to
+    candidates and publish torque profiles (a mere listener, such as a recorder, is not
+    one)."""
+    return sorted(names(node.get_subscriptions_info_by_topic(candidates_topic))
+                  & names(node.get_publishers_info_by_topic(profiles_topic)))
+
+
+class Handshake:
+    PING = np.array([1.0, 1.0, 1.0])     # [m] links of the ping (it is answered anyway)
+
+    def __init__(self) -> None:
+        self.run_id = ''
+        self.answers: set = set()        # nodes that answered the ping
+        self.event = threading.Event()   # set by each answer
+
+    def on_profile(self, run_id: str, evaluator: str) -> bool:
+        """True if this answer (its run id and evaluator) is the ping's."""
+        if not self.run_id or run_id != self.run_id:
+            return False
+        self.answers.add(evaluator)
+        self.event.set()
+        return True
+
+    GRACE = 0.1      # [s] waited for the rest once ``at_least`` nodes have answered
+
+    def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
+             can_ping: Callable[[], bool], publish: Callable,
+             cancelled: Callable[[], bool] = lambda: False,
+             at_least: int = 1) -> Optional[list]:
+        """Ping the dynamics nodes of ``nodes()`` until all of them (at least
+        ``at_least``) answered, or ``timeout`` [s] has passed, or ``at_least`` answered and
+        the others did not within :data:`GRACE` s: the nodes that answered (a node seen in
+        the graph that does not answer is not sent candidates), or None if none did."""
+        start = time.monotonic()
+        deadline, enough = start + timeout, None
+        self.run_id, self.answers = f'{run_id}#ping', set()
+        try:
+            while time.monotonic() < deadline and not cancelled():
+                seen = nodes()
+                if len(seen) >= at_least and set(seen) <= self.answers:
+                    return seen
+                if len(self.answers) >= at_least:
+                    enough = enough or time.monotonic()
+                    if time.monotonic() - enough > self.GRACE:
+                        break
+                if seen and can_ping():
+                    self.event.clear()
+                    for i, name in enumerate(seen):
+                        if name not in self.answers:
+                            publish(candidate_cdr(self.run_id, i, self.PING, Material(),
+                                                  'ping', evaluator=name))
+                    self.event.wait(0.1)
+                    if len(seen) >= at_least and set(seen) <= self.answers:
+                        return seen          # all answered: no second graph query
+                else:
+                    time.sleep(0.05)   # polling the graph; no event exists for discovery
+            return sorted(self.answers) or None
+        finally:
+            self.run_id = ''

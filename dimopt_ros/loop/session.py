@@ -1,0 +1,294 @@
+"""One run of the optimiser: its paths, the search through the graph, the check of the
+optimum against the in-process model, status, feedback, result and visuals, and its
+recording. ROS-aware but not a node: the node hands it its ports (publish functions, the
+graph, the paths it knows, the recorders) and forwards every torque profile it takes.
+
+The recording holds what this node published (candidates, status, result, visuals) and
+what it took (the paths of the run, the answers it accepted, without their per-row
+jacobians: derived data), and the joint-state stream of every distinct design answered
+(built by the recorder from the answers; of the best design only, or none, if the run
+says so or the streams would exceed ``joint_states_max_rows``).
+"""
+from __future__ import annotations
+
+import json
+import threading
+from dataclasses import replace
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from .. import __version__
+from ..core.errors import DimoptError, EvaluationError
+from ..core.search import Problem, optimize
+from ..core.task import Task, TaskPath
+from ..recording.files import create_exclusive, recording_path
+from ..wire.codec import codec
+from ..wire.profiles import profile_cdr, read_profile
+from ..wire.results import result_msg, status_msg
+from .evaluator import GraphEvaluator
+from .jobs import Job
+from .paths import PathBook
+
+RESERVE_PER_ROW = 100        # bytes of a recording per path row and design, about
+RESERVE_DESIGNS = 150        # designs a run is reserved room for, without a budget
+RESERVE_MAX = 256 << 20      # bytes reserved at most (beyond: write errors are reported)
+
+
+@dataclass
+class Ports:
+    """What a run uses of its node."""
+
+    publish: dict                        # key -> callable(msg or bytes)
+    topics: dict                         # key -> (absolute name, type name, qos yaml)
+    evaluators: Callable[[], list]
+    handshake: Callable                  # (run id, cancelled) -> nodes or None
+    paths: PathBook
+    trajectory_paths: Callable           # (timeout) -> (path ids, weights)
+    recorders: object                    # Recorders
+    log: object
+    now: Callable[[], float]             # [s] the node's clock
+    exact: Callable                      # msg -> its CDR bytes (no padding)
+    visuals: Callable                    # (design, entries, material, stamp) -> {key: msg}
+
+
+class RunSession:
+    def __init__(self, job: Job, ports: Ports) -> None:
+        self.job, self.cfg, self.ports = job, job.config, ports
+        self.run_id = self.cfg.run_id
+        self.started = time.time()
+        self.evaluator: Optional[GraphEvaluator] = None
+        self.recorder = None
+        self.problem: Optional[Problem] = None
+        self.frame_id = ''
+        self._status: Optional[tuple] = None       # a status not sent yet
+        self._feedback_at = 0.0
+        self._closed = threading.Event()
+        self.stage = 'queued'
+
+    # -- from other threads -----------------------------------------------------------
+    def cancel(self, why: str) -> None:
+        self.job.cancelled.set()
+        if self.evaluator is not None:
+            self.evaluator.cancel()
+
+    def on_profiles(self, profiles: list) -> None:
+        """Answers taken from DDS (ProfileData), from the lane's thread."""
+        evaluator = self.evaluator
+        if evaluator is not None:
+            for p in profiles:
+                evaluator.on_profile(p)
+
+    # -- recording -----------------------------------------------------------------------
+    def _record(self, key: str, data: bytes) -> None:
+        if self.recorder is not None:
+            topic, type_name, qos = self.ports.topics[key]
+            self.recorder.record(topic, type_name, qos, data, time.time_ns())
+
+    def _accepted(self, raw: bytes) -> None:
+        if self.recorder is None:
+            return
+        p = read_profile(raw)
+        if p.torque_jacobian.size:                   # derived data: not stored
+            raw = profile_cdr(p._replace(torque_jacobian=np.zeros(0), stamp_ns=p.stamp_ns))
+        self._record('profiles', raw)
+        if p.feasible and self.cfg.loop.record_joint_states == 'all':
+            self._stream(p.path_id)
+
+    def _stream(self, path_id: str) -> None:
+        topic, type_name, qos = self.ports.topics['joint_states']
+        self.recorder.record_stream(topic, type_name, qos, self.ports.topics['profiles'][0],
+                                    path_id, self.cfg.material.elbow, time.time_ns())
+
+    def _open_recording(self, entries: list) -> None:
+        loop = self.cfg.loop
+        path = recording_path(loop.bag_dir, self.run_id)
+        designs = self.cfg.search.max_evaluations or RESERVE_DESIGNS
+        rows = sum(e.path.samples for e in entries)
+        stream = min(rows * designs, loop.joint_states_max_rows) \
+            if loop.record_joint_states != 'off' else 0
+        reserve = min(1_000_000 + RESERVE_PER_ROW * rows * designs + 250 * stream,
+                      RESERVE_MAX)
+        import os
+        os.close(create_exclusive(path, reserve))
+        self.recorder = self.ports.recorders.open(path, {
+            'run_id': self.run_id, 'settings': self.cfg.settings_json(),
+            'task': self._task_json(entries), 'seed': self.cfg.search.seed,
+            'package_version': __version__, 'started_ns': time.time_ns(),
+            'outcome': 'running'}, loop.joint_states_max_rows)
+        for e in entries:
+            self._record('path', e.raw)
+
+    # -- the run -----------------------------------------------------------------------
+    def _entries(self) -> tuple[list, tuple]:
+        cfg, ports = self.cfg, self.ports
+        ids, weights = cfg.path_ids, cfg.weights
+        for pid, _, _ in cfg.goal_paths:
+            ids = ids + (pid,)
+        if not ids:
+            self.stage = 'waiting'
+            ids, weights = ports.trajectory_paths(cfg.loop.path_timeout)
+        entries = ports.paths.wait(ids, cfg.loop.path_timeout, self.job.cancelled.is_set)
+        return entries, tuple(weights) if weights else (1.0,) * len(entries)
+
+    def _task_json(self, entries: list, weights=None) -> list:
+        weights = weights or (1.0,) * len(entries)
+        return [{'path_id': e.path_id, 'source': e.source, 'frame_id': e.frame_id,
+                 'start': e.path.positions[0].tolist(), 'goal': e.path.positions[-1].tolist(),
+                 'duration': e.path.duration, 'rows': e.path.samples,
+                 'profile': e.path.spec.profile if e.path.spec else '', 'weight': w}
+                for e, w in zip(entries, weights)]
+
+    def run(self) -> None:
+        cfg, ports = self.cfg, self.ports
+        result, message, outcome, entries, weights = None, '', 'failed', [], ()
+        try:
+            entries, weights = self._entries()
+            self.frame_id = entries[0].frame_id
+            if cfg.loop.record:
+                self._open_recording(entries)
+            self.stage = 'handshake'
+            nodes = ports.handshake(self.run_id, self.job.cancelled.is_set)
+            self.evaluator = GraphEvaluator(
+                self.run_id, [(e.path_id, e.digest, e.path) for e in entries], cfg.material,
+                cfg.search.objective, self._send_candidate, ports.evaluators,
+                cfg.loop.timeout, cfg.loop.retries, nodes, self._accepted, self._flush_status,
+                codec(cfg.loop.wire_codec))
+            task = Task(tuple(TaskPath(e.path, w) for e, w in zip(entries, weights)),
+                        torque_limits=cfg.loop.limits())
+            self.problem = Problem(task, cfg.material, cfg.search, self.evaluator,
+                                   observer=self._observe)
+            if self.job.cancelled.is_set():
+                raise EvaluationError('run cancelled')
+            result = optimize(self.problem)
+            self._verify(task, result)
+            message, outcome = result.message, 'succeeded'
+        except (DimoptError, OSError) as e:
+            message = f'run failed: {e}'
+            if self.job.cancelled.is_set():
+                outcome = getattr(self.job, 'outcome', 'cancelled')
+                message = f'run {outcome}: {getattr(self.job, "why", "")}'
+            result = None
+        except Exception as e:      # noqa: BLE001 - the node keeps serving
+            message = f'run failed: {type(e).__name__}: {e}'
+            ports.log.error(f'run {self.run_id}: {traceback.format_exc()}')
+            result = None
+        self._finish(result, message, outcome, entries, weights)
+
+    def _verify(self, task, result) -> None:
+        """Trust but verify: by the in-process model, the optimum's objective must be the
+        evaluators', and a local search from it must not find a better design (answers
+        that misled the search - a faulty node, a forged answer - show there)."""
+        tol, how = self.cfg.loop.verify_tolerance, self.cfg.loop.verify
+        if how == 'off':
+            return
+        search = self.cfg.search
+        local = Problem(task, self.cfg.material, search).objective_at(result.links)
+        scale = max(abs(local), 1e-300)
+        if not abs(local - result.objective) <= tol * scale:
+            raise DimoptError(
+                f'the evaluators\' {result.objective_name} at the optimum, '
+                f'{result.objective:.10g}, differs from the in-process model\'s, '
+                f'{local:.10g}, by more than verify_tolerance {tol:g} (a faulty dynamics '
+                'node, or one of another model: set verify:=off)')
+        if how != 'optimum' or not result.converged:
+            return
+        x = result.links if search.optimize_a1 else result.links[1:]
+        polished = optimize(Problem(task, self.cfg.material, replace(
+            search, method='slsqp', initial=tuple(x), max_evaluations=0)))
+        if polished.objective < local - tol * scale:
+            raise DimoptError(
+                f'the in-process model finds a better design than the evaluators\' '
+                f'optimum: {result.objective_name} {polished.objective:.10g} at '
+                f'{[round(v, 6) for v in polished.links]} against {local:.10g} (answers '
+                'that misled the search: a faulty or forged dynamics node)')
+
+    def _send_candidate(self, out) -> None:
+        """Publish a candidate (CDR bytes, or a message with ``wire_codec:=rclpy``)."""
+        self.ports.publish['candidates'](out)
+        if self.recorder is not None:
+            self._record('candidates', out if isinstance(out, bytes) else self.ports.exact(out))
+
+    def _observe(self, problem) -> None:
+        """After each round: its status, sent once the next round is out (while the
+        dynamics nodes work on it) or when the run ends; feedback, throttled."""
+        best = problem.best()
+        self.stage = problem.stage if hasattr(problem, 'stage') else 'search'
+        self._status = ('running', self.stage, problem.batches, problem.evaluations,
+                        best.links if best else None, best.objective if best else 0.0, '')
+        now = time.monotonic()
+        if self.job.on_feedback is not None and \
+                now - self._feedback_at >= self.cfg.loop.feedback_period:
+            self._feedback_at = now
+            self.job.on_feedback(self._status)
+
+    def _flush_status(self) -> None:
+        pending, self._status = self._status, None
+        if pending is not None:
+            msg = status_msg(self.run_id, *pending, stamp=self.ports.now(),
+                             frame_id=self.frame_id)
+            self.ports.publish['status'](msg)
+            self._record('status', self.ports.exact(msg))
+
+    def _finish(self, result, message: str, outcome: str, entries: list, weights) -> None:
+        ports, problem = self.ports, self.problem
+        ev = self.evaluator
+        counts = dict(ev.counts) if ev else {}
+        self._flush_status()
+        best = problem.best() if problem is not None else None
+        self._status = (outcome, 'final', problem.batches if problem else 0,
+                        problem.evaluations if problem else 0,
+                        best.links if best else None, best.objective if best else 0.0, message)
+        self._flush_status()
+        urdf, visuals = '', {}
+        if result is not None:
+            try:
+                visuals = ports.visuals(result.links, entries, self.cfg.material,
+                                        ports.now(), self.frame_id)
+                urdf = visuals['robot_description'].data
+            except DimoptError as e:
+                ports.log.warning(f'run {self.run_id}: no visuals: {e}')
+        early = self.recorder.error if self.recorder is not None else None
+        if early and result is not None:
+            result, message, outcome = None, f'run failed: {early}', 'failed'
+        msg = result_msg(self.run_id, result, outcome, message, counts,
+                         json.dumps(self.cfg.settings_json()),
+                         json.dumps(self._task_json(entries, weights)), urdf,
+                         self.started, time.time(), ports.now(), self.frame_id,
+                         self.recorder.path if self.recorder is not None else '')
+        ports.publish['result'](msg)
+        for key, vmsg in visuals.items():
+            ports.publish[key](vmsg)
+        if self.job.on_feedback is not None and self._status is None:
+            pass
+        if self.recorder is not None:
+            for key, vmsg in visuals.items():
+                self._record(key, ports.exact(vmsg))
+            if result is not None and self.cfg.loop.record_joint_states == 'best':
+                pass       # the best design's stream: recorded with the trajectory
+            self._record('result', ports.exact(msg))
+            done = self.job.on_done
+            self.recorder.close({
+                'outcome': outcome, 'message': message, 'finished_ns': time.time_ns(),
+                'evaluations': problem.evaluations if problem else 0,
+                'links': list(result.links) if result else None,
+                'objective': result.objective if result else None,
+                'evaluations_per_node': counts,
+                'ignored_profiles': dict(ev.ignored) if ev else {}},
+                lambda error: self._recorded(error, msg, done))
+        else:
+            self.job.on_done(msg)
+        ports.log.info(f'run {self.run_id} ({self.cfg.search.method} on '
+                       f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
+
+    def _recorded(self, error: Optional[str], msg, done) -> None:
+        """The recording is finished (``error`` None) or failed."""
+        if error is not None:
+            self.ports.log.error(f'run {self.run_id}: {error}')
+            msg.success = False
+            msg.outcome = 'failed'
+            msg.message = f'recording failed: {error}'
+        done(msg)

@@ -1,0 +1,166 @@
+"""The optimiser node's glue to ROS, kept out of the node itself: the worker that runs
+queued runs one after another, the Optimize action server, the query of the trajectory
+node's current paths, and the visuals of a design.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from typing import Callable, Optional
+
+from dimopt_msgs.action import Optimize
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.task import Future
+
+from ..core.errors import DimoptError
+from ..core.evaluate import evaluate
+from ..loop.jobs import Job
+from ..loop.session import RunSession
+from ..wire import visuals
+from ..wire.results import feedback_msg
+
+
+class Worker:
+    """Runs jobs one after another in a thread of its own; every job is answered, a
+    refused one at once (its ``on_done`` gets the failed result ``refused(job, why)``)."""
+
+    def __init__(self, node, ports, max_queue: int,
+                 refused: Callable[[Job, str], object]) -> None:
+        self._node, self.ports, self._refused = node, ports, refused
+        self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        self.current: Optional[Job] = None
+        self._ids: set = set()
+        self.thread = threading.Thread(target=self._serve, daemon=True, name='runs')
+        self.thread.start()
+
+    def submit(self, job: Job) -> bool:
+        run_id = job.config.run_id
+        if run_id in self._ids:
+            job.on_done(self._refused(job, f'run_id={run_id!r}: already used by a run of '
+                                           'this node'))
+            return False
+        try:
+            self._queue.put_nowait(job)
+        except queue.Full:
+            job.on_done(self._refused(job, f'run {run_id} refused: queue full '
+                                           f'({self._queue.maxsize} runs waiting)'))
+            return False
+        self._ids.add(run_id)
+        return True
+
+    def _serve(self) -> None:
+        while True:
+            job = self._queue.get()
+            if job is None:
+                return
+            self.current = job
+            try:
+                if job.cancelled.is_set():
+                    job.on_done(self._refused(job, 'run cancelled before it started'))
+                    continue
+                job.session = RunSession(job, self.ports)
+                job.session.run()
+            except Exception as e:      # noqa: BLE001 - the worker survives any run
+                if not self._node.context.ok():
+                    return
+                self._node.get_logger().error(f'run {job.run_id}: {type(e).__name__}: {e}')
+                job.on_done(self._refused(job, f'run failed: {type(e).__name__}: {e}'))
+            finally:
+                self.current = None
+
+    def cancel_all(self, why: str) -> None:
+        while True:
+            try:
+                job = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if job is not None:
+                job.cancel(why, 'interrupted')
+                job.on_done(self._refused(job, why))
+        if self.current is not None:
+            self.current.cancel(why, 'interrupted')
+        self._queue.put(None)
+        self.thread.join(timeout=10.0)       # the run's end: its result and recording
+
+
+class GoalServer:
+    """``dimopt/optimize``: every goal accepted and queued; one that cannot run is aborted
+    at once with the reason; feedback at ``feedback_period``; cancel ends the run."""
+
+    def __init__(self, node, name: str, make_job: Callable, worker: Worker) -> None:
+        self._node, self._make_job, self._worker = node, make_job, worker
+        self._jobs: dict = {}
+        self.server = ActionServer(node, Optimize, name, self._execute,
+                                   goal_callback=lambda goal: GoalResponse.ACCEPT,
+                                   cancel_callback=self._cancel)
+
+    def _cancel(self, goal_handle) -> CancelResponse:
+        job = self._jobs.get(bytes(goal_handle.goal_id.uuid))
+        if job is not None:
+            job.cancel('the action goal was cancelled')
+        return CancelResponse.ACCEPT
+
+    async def _execute(self, goal_handle):
+        future = Future(executor=self._node.executor)
+        future.add_done_callback(lambda _: None)       # its end wakes the executor
+
+        def feedback(status) -> None:
+            goal_handle.publish_feedback(feedback_msg(Optimize.Feedback, status))
+        job = self._make_job(goal_handle.request, future.set_result, feedback)
+        self._jobs[bytes(goal_handle.goal_id.uuid)] = job
+        if job.config is not None:
+            self._worker.submit(job)
+        result = await future
+        self._jobs.pop(bytes(goal_handle.goal_id.uuid), None)
+        if goal_handle.is_cancel_requested or result.outcome == 'cancelled':
+            goal_handle.canceled()
+        elif result.success:
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return Optimize.Result(result=result)
+
+    def destroy(self) -> None:
+        self.server.destroy()
+
+
+def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tuple:
+    """``(path ids, weights)`` the trajectory node publishes now (its parameters), asked
+    from the run's thread; raises DimoptError naming the node if it does not answer."""
+    deadline = time.monotonic() + timeout
+    name = client.remote_node_name if hasattr(client, 'remote_node_name') else 'trajectory_node'
+    while not client.services_are_ready():
+        if time.monotonic() > deadline:
+            raise DimoptError(f'no trajectory node {name!r} answered within {timeout:g} s '
+                              '(a run without path ids takes its paths)')
+        time.sleep(0.05)
+    while True:
+        future = client.get_parameters(['path_ids', 'weights'])
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if future.done():
+            ids, weights = future.result().values
+            ids, weights = list(ids.string_array_value), list(weights.double_array_value)
+            if ids:
+                return tuple(ids), tuple(weights) if len(weights) == len(ids) else ()
+        if time.monotonic() > deadline:
+            raise DimoptError(f'trajectory node {name!r} published no path within '
+                              f'{timeout:g} s')
+        time.sleep(0.1)
+
+
+def design_visuals(links, entries: list, material, stamp: float, frame_id: str) -> dict:
+    """robot_description, markers and joint trajectory of design ``links`` on the task's
+    first path (by the in-process model)."""
+    from ..core.urdf import arm_urdf
+    path = entries[0].path
+    ev = evaluate(path, links, material)
+    if not ev.feasible[0]:
+        raise DimoptError(f'the design cannot follow {entries[0].path_id}: {ev.reasons[0]}')
+    return {'robot_description': visuals.robot_description(arm_urdf(links, material)),
+            'markers': visuals.arm_markers(links, material.radius, path.times, ev.q[0],
+                                           path.positions, frame_id, stamp),
+            'trajectory': visuals.joint_trajectory(path.times, ev.q[0], ev.qd[0], ev.qdd[0],
+                                                   ev.tau[0], frame_id, stamp)}

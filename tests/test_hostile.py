@@ -1,0 +1,312 @@
+"""Hostile graphs and bad input, over real DDS: any participant on the domain may publish
+anything on our topics. Nothing is written outside bag_dir, no message silences a node or
+cuts a recording short, every request is answered, no forged answer makes a wrong optimum
+a success. (The numbers refer to issue 16's list.)"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from dimopt_msgs.msg import CartesianPath, OptimizationResult, RunRequest
+
+from conftest import CASE, WAIT, Client, Ros, new_namespace
+from dimopt_ros.core.evaluate import Material
+from dimopt_ros.core.trajectory import PathSpec, make_path
+from dimopt_ros.recording.reader import read_bag
+from dimopt_ros.wire import topics as T
+from dimopt_ros.wire.codec import CdrCodec
+from dimopt_ros.wire.goals import run_settings
+from dimopt_ros.wire.paths import path_to_msg
+from dimopt_ros.wire.profiles import answer, profile_cdr
+
+COUNT = itertools.count()
+SPEC = PathSpec(tuple(CASE['start']), tuple(CASE['goal']), duration=1.0, samples=101)
+
+
+def test_1_run_ids_never_put_a_file_outside_bag_dir(shared, tmp_path):
+    bag_dir = shared.procs.tmp / 'bags'
+    ids = ['../../escape1', str(tmp_path / 'absolute'), 'a/b', '..', '.', 'new\nline']
+    for run_id in ids:
+        out = shared.request(RunRequest(run_id=run_id))
+        assert not out['success'] and 'run_id=' in out['message'], out['message']
+    shared.request_pub.publish(RunRequest(run_id='y' * 100_000))      # echoed cut short
+    shared.ros.spin_until(lambda: any(r.run_id == 'y' * 1024 and not r.success
+                                      for r in shared.results), what='the huge id refused')
+    assert not (bag_dir.parent.parent / 'escape1.mcap').exists()
+    assert not list(tmp_path.glob('absolute*'))
+    inside = {p.name for p in bag_dir.iterdir()} if bag_dir.exists() else set()
+    assert all(name.endswith('.mcap') and '/' not in name for name in inside)
+    out = shared.optimize(run_id='after-bad-ids')          # and the node still serves
+    assert out['success'], out['message']
+
+
+@pytest.mark.parametrize('field, value, needle', [
+    ('seed', -2, 'seed'), ('a1', math.nan, 'settings.a1'),
+    ('gravity', math.nan, 'settings.gravity'),
+    ('margin', math.inf, 'settings.margin'), ('margin', 0.7, 'margin'),
+    ('method', 'globl', 'method'), ('elbow', 'sideways', 'elbow'),
+    ('optimize_a1', 5, 'optimize_a1'), ('torque_limits', [1.0], 'torque_limits'),
+    ('payload_mass', -3.0, 'payload_mass')])
+def test_2_12_a_bad_setting_is_refused_with_the_reason_and_the_node_serves_on(
+        shared, field, value, needle):
+    k = next(COUNT)
+    out = shared.request(RunRequest(run_id=f'bad-{k}', settings=run_settings(**{field: value})))
+    assert not out['success'] and needle in out['message'], out['message']
+    assert shared.optimize(run_id=f'after-bad-{k}')['success']
+
+
+def test_3_a_tiny_or_huge_duration_is_refused_and_the_trajectory_node_lives(shared):
+    for value in (1e-300, 1e300, 0.0):
+        result, = shared.set_params('trajectory_node', duration=value)
+        assert not result.successful and 'duration' in result.reason, result.reason
+    assert shared.procs.procs['trajectory_node'].poll() is None
+    assert shared.optimize(run_id='after-duration')['success']
+
+
+class Rogue:
+    """A node in the loop's namespace that answers candidates: with zero torques under
+    another node's name, with its own name to candidates not addressed to it, floods of
+    stale answers, or malformed ones."""
+
+    def __init__(self, ros: Ros, name: str, mode: str) -> None:
+        self.node = ros.node(name)
+        self.name = self.node.get_fully_qualified_name()
+        self.mode, self.sent = mode, 0
+        self.pub = self.node.create_publisher(T.PROFILES.type, T.PROFILES.name,
+                                              T.PROFILES.qos)
+        self.node.create_subscription(T.CANDIDATES.type, T.CANDIDATES.name, self._on,
+                                      T.CANDIDATES.qos, raw=True)
+
+    def _on(self, data: bytes) -> None:
+        c = CdrCodec.read_candidate(data)
+        if c.run_id.endswith('#ping') and self.mode not in ('liar', 'nan'):
+            return
+        if self.mode == 'nan' and c.evaluator != self.name:
+            return
+        rows = 102
+        tau = np.zeros((rows, 3))
+        if self.mode == 'liar':          # consistent but wrong: torques of another model
+            from dimopt_ros.core.score import evaluate_rows
+            ev, s = evaluate_rows(make_path(SPEC), c.link_lengths[None, :],
+                                  Material(gravity=20.0), c.want.objective, c.want.gradient)
+            p = answer(c, self.name, rows, ev.tau[0], s.value[0],
+                       None if s.gradient is None else s.gradient[0], s.peak[0],
+                       bool(s.feasible[0]), s.reasons[0])
+        elif self.mode == 'forge':
+            p = answer(c, c.evaluator or self.name, rows, tau, 0.0, [0.0, 0.0, 0.0],
+                       [0, 0, 0], True)
+        elif self.mode == 'own':
+            p = answer(c, self.name, rows, tau, 0.0, [0.0, 0.0, 0.0], [0, 0, 0], True)
+        elif self.mode == 'nan':         # to what it is sent: NaN torques
+            p = answer(c, self.name, rows, np.full((rows, 3), math.nan), 0.0, None,
+                       [0, 0, 0], not c.run_id.endswith('#ping'))
+        elif self.mode == 'malformed':   # the run's id, the right node, wrong sizes
+            p = answer(c, c.evaluator, rows, np.zeros((7, 3)), 0.0, [0.0, 0.0], [0, 0, 0],
+                       True)
+        elif self.mode == 'stale':
+            for k in range(10):
+                self.pub.publish(profile_cdr(answer(c._replace(candidate_id=10 ** 6 + k),
+                                                    c.evaluator, rows, tau, 0.0, [0, 0, 0],
+                                                    [0, 0, 0], True)))
+                self.sent += 1
+            return
+        self.pub.publish(profile_cdr(p))
+        self.sent += 1
+
+
+@pytest.mark.parametrize('mode', ['own', 'stale', 'malformed'])
+def test_4_6_answers_not_addressed_stale_or_malformed_change_nothing(shared, mode):
+    rogue = Rogue(shared.ros, f'rogue_{mode}', mode)
+    try:
+        out = shared.optimize(run_id=f'rogue-{mode}')
+        assert out['success'], out['message']
+        clean = shared.optimize(run_id=f'clean-{mode}-after')     # the rogue still there
+        assert out['objective'] == pytest.approx(clean['objective'], rel=1e-12)
+        assert rogue.sent > 0
+        bag = read_bag(shared.finished(out['recording']))
+        profiles = bag.ending('torque_profiles')
+        assert len(profiles) == out['evaluations']        # only the answers taken
+        assert {p.decoded.evaluator for p in profiles} <= set(out['evaluations_per_node'])
+        assert len(bag.ending('dimopt/result')) == 1 and bag.ending('dimopt/status')
+        assert bag.run_metadata()['outcome'] == 'succeeded'
+    finally:
+        shared.ros.executor.remove_node(rogue.node)
+        rogue.node.destroy_node()
+        shared.ros.nodes.remove(rogue.node)
+
+
+def test_4_a_forged_answer_never_makes_a_wrong_optimum_a_success(shared):
+    """Answers forged under the addressed node's name (DDS does not tell rclpy who sent
+    a message): the run either ends at the true optimum or fails the final check against
+    the in-process model; a forged result with the run's id is not recorded."""
+    truth = shared.optimize(run_id='truth')
+    rogue = Rogue(shared.ros, 'rogue_forge', 'forge')
+    fake = rogue.node.create_publisher(T.RESULT.type, T.RESULT.name, T.RESULT.qos)
+    try:
+        handle = shared.send(run_id='forged')
+        fake.publish(OptimizationResult(run_id='forged', success=True, objective=0.0,
+                                        message='forged'))
+        future = handle.get_result_async()
+        shared.ros.spin_until(future.done, timeout=120, what='the forged run')
+        from dimopt_ros.wire.results import result_from_msg
+        out = result_from_msg(future.result().result.result)
+        if out['success']:
+            assert out['objective'] == pytest.approx(truth['objective'], rel=1e-9)
+        else:
+            assert 'in-process model' in out['message'], out['message']
+        if out['recording']:
+            results = read_bag(shared.finished(out['recording'])).ending('dimopt/result')
+            assert len(results) == 1 and results[0].decoded.message != 'forged'
+    finally:
+        shared.ros.executor.remove_node(rogue.node)
+        rogue.node.destroy_node()
+        shared.ros.nodes.remove(rogue.node)
+
+
+def test_12_a_node_of_another_model_fails_the_final_check_unless_told(procs, ros):
+    """The only evaluator answers consistent torques of another model: the run fails
+    naming the difference; with verify_tolerance:=0 (an evaluator of another stack whose
+    model legitimately differs) it succeeds."""
+    procs.start('trajectory_node', 'trajectory_node', **CASE)
+    procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
+    client = Client(ros)
+    Rogue(ros, 'liar', 'liar')
+    out = client.optimize(run_id='liar-run')
+    assert not out['success'] and 'in-process model' in out['message'], out['message']
+
+
+def test_12_a_faulty_node_is_avoided_like_a_silent_one(procs, ros):
+    """One dynamics node answers malformed profiles to whatever it is sent; the healthy
+    one takes its candidates and the run succeeds."""
+    procs.loop(dynamics=('healthy',), timeout=2.0, min_evaluators=2)
+    client = Client(ros)
+    faulty = Rogue(ros, 'faulty', 'nan')
+    out = client.optimize(run_id='faulty-run')
+    assert out['success'], out['message']
+    assert faulty.sent > 0
+    assert set(out['evaluations_per_node']) == {f'{ros.ns}/healthy'}
+
+
+def test_5_huge_ids_and_paths_are_rejected_before_use_or_storage(shared):
+    node = shared.ros.node('big_paths')
+    pub = node.create_publisher(T.PATH.type, T.PATH.name, T.PATH.qos)
+    shared.ros.spin_until(lambda: pub.get_subscription_count() >= 3, what='path readers')
+    long_id = path_to_msg(make_path(SPEC), 'x' * 1_000_000)
+    huge = CartesianPath(path_id='huge')
+    huge.times = np.zeros(10 ** 6 + 7)
+    for msg in (long_id, huge):
+        pub.publish(msg)
+    shared.ros.spin_until(lambda: shared.procs.log('optimizer_node').count('rejected path')
+                          >= 2, what='the optimiser to reject both paths')
+    for dyn in ('dyn_a', 'dyn_b'):
+        shared.ros.spin_until(lambda: shared.procs.log(dyn).count('rejected path') >= 2,
+                              what=f'{dyn} to reject both paths')
+    out = shared.optimize(run_id='after-big-paths')
+    assert out['success'], out['message']
+    rows = {m.decoded.path_id for m in read_bag(shared.finished(
+        out['recording'])).ending('dimopt/path')}
+    assert 'huge' not in rows and all(len(i) <= 64 for i in rows)
+
+
+def test_11_every_request_is_answered_also_in_a_burst_and_when_refused(shared):
+    ids = [f'burst-{k}' for k in range(20)]
+    shared.ros.spin_until(lambda: shared.request_pub.get_subscription_count() > 0,
+                          what='optimizer_node to listen')
+    for run_id in ids:
+        shared.request_pub.publish(RunRequest(run_id=run_id))
+    for run_id in ids:
+        assert shared.result(run_id, timeout=120)['success']
+    again = shared.request(RunRequest(run_id='burst-3'))          # an id used before
+    assert not again['success'] and 'already used' in again['message']
+    assert shared.set_params('optimizer_node', path_timeout=0.5)[0].successful
+    try:
+        unknown = shared.request(RunRequest(run_id='no-path', path_ids=['nowhere']))
+    finally:
+        shared.set_params('optimizer_node', path_timeout=30.0)
+    assert not unknown['success'] and "'nowhere'" in unknown['message']
+
+
+def test_11_a_full_queue_says_so(procs, ros):
+    procs.loop(max_queue=1, timeout=2.0)
+    client = Client(ros)
+    client.ros.spin_until(lambda: client.request_pub.get_subscription_count() > 0,
+                          what='optimizer_node to listen')
+    for k in range(6):
+        client.request_pub.publish(RunRequest(run_id=f'q-{k}'))
+    outs = [client.result(f'q-{k}') for k in range(6)]
+    assert any('queue full' in o['message'] for o in outs)
+    assert any(o['success'] for o in outs)
+
+
+def test_8_a_full_disk_is_found_before_the_run_and_the_result_says_so(procs, ros, tmp_path):
+    """bag_dir on a file system with room for a small file only (the optimiser's files
+    limited by RLIMIT_FSIZE): the run fails with the reason instead of naming a
+    fragment."""
+    import resource
+    import subprocess
+    from dimopt_ros.graph import executable, ros_args
+    procs.start('trajectory_node', 'trajectory_node', **CASE)
+    procs.start('dynamics_node', 'dyn')
+
+    def limit():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+    log = open(tmp_path / 'optimizer_node.log', 'w')
+    opt = subprocess.Popen([executable('optimizer_node')] + ros_args(
+        'optimizer_node', {'bag_dir': str(tmp_path / 'small')}, ros.ns), stdout=log,
+        stderr=subprocess.STDOUT, preexec_fn=limit)
+    procs.procs['optimizer_node'] = opt
+    out = Client(ros).optimize(run_id='full-disk')
+    assert not out['success'] and 'reserving' in out['message'], out['message']
+
+
+def test_sigkill_of_a_dynamics_node_mid_run_is_survived(procs, ros):
+    procs.loop(dynamics=('dyn_a', 'dyn_b'), samples=2001, timeout=1.0, min_evaluators=2,
+               method='dfp')
+    client = Client(ros)
+    handle = client.send(run_id='kill-one')
+    client.ros.spin_until(lambda: any(s.run_id == 'kill-one' and s.evaluations >= 15
+                                      for s in client.status), what='15 evaluations')
+    procs.expected_dead.add('dyn_b')
+    procs.procs['dyn_b'].send_signal(signal.SIGKILL)
+    future = handle.get_result_async()
+    client.ros.spin_until(future.done, timeout=120, what='the result')
+    from dimopt_ros.wire.results import result_from_msg
+    out = result_from_msg(future.result().result.result)
+    assert out['success'], out['message']
+    assert out['evaluations_per_node'].get(f'{ros.ns}/dyn_a', 0) > 0
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGKILL])
+def test_a_killed_optimiser_leaves_a_complete_recording(procs, ros, sig):
+    procs.loop(samples=2001, method='dfp')
+    client = Client(ros)
+    client.send(run_id='killed')
+    client.ros.spin_until(lambda: any(s.run_id == 'killed' and s.evaluations >= 10
+                                      for s in client.status), what='10 evaluations')
+    victim = procs.procs['optimizer_node']
+    procs.expected_dead.add('optimizer_node')
+    victim.send_signal(sig)
+    victim.wait(timeout=WAIT)
+    path = str(procs.tmp / 'bags' / 'killed.mcap')
+    deadline = time.monotonic() + WAIT
+    from dimopt_ros.recording.reader import is_finished
+    while not is_finished(path):
+        assert time.monotonic() < deadline, 'the recording was not finished'
+        time.sleep(0.05)
+    bag = read_bag(path)
+    assert bag.run_metadata()['outcome'] == 'interrupted'
+    assert len(bag.ending('candidates')) >= 10 and bag.ending('dimopt/path')
+    if sig == signal.SIGTERM:
+        assert victim.returncode == 0
+
+
+def test_node_names_of_the_namespace_are_unique():
+    """(the graphs of these tests never meet: one namespace each)"""
+    assert new_namespace() != new_namespace()
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
