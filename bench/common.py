@@ -165,18 +165,22 @@ class Loop:
         return self.client.run(run_id, self.path_ids, **settings)
 
     def warm(self, runs: int, tag: str = 'warm') -> None:
-        """``runs`` runs not timed (matching, first imports); a first goal that is lost
-        while the action is still matching is sent again under a new run id."""
-        for k in range(runs):
-            for attempt in range(10):
-                try:
-                    self.client.run(f'{tag}-{self.tag}-{k}-{attempt}', self.path_ids,
-                                    accept_timeout=RESEND)
-                    break
-                except NotAccepted:
-                    continue
-            else:
-                raise TimeoutError(f'{self.namespace}: no goal accepted')
+        """``runs`` runs not timed (matching, first imports), the last one's result heard
+        on the topic too; a first goal lost while the action is still matching is sent
+        again under a new run id."""
+        done, attempt = 0, 0
+        while done < runs:
+            attempt += 1
+            if attempt > runs + 10:
+                raise TimeoutError(f'{self.namespace}: the loop does not answer goals')
+            try:
+                self.client.run(f'{tag}-{self.tag}-{attempt}', self.path_ids,
+                                accept_timeout=RESEND, topic_timeout=RESEND)
+                done += 1
+            except NotAccepted:
+                continue
+            except NotHeard:
+                done = min(done + 1, runs - 1)     # one more, until the topic is heard
 
     def set(self, node: str, **values) -> None:
         self.client.set_params(node, **values)
@@ -240,6 +244,10 @@ class Timed:
 
 class NotAccepted(TimeoutError):
     """A goal not accepted in time (its request may have been lost while matching)."""
+
+
+class NotHeard(TimeoutError):
+    """A run's result not heard on dimopt/result (the subscription still matching)."""
 
 
 class Client:
@@ -309,9 +317,12 @@ class Client:
             if not r.successful:
                 raise RuntimeError(f'{node}: {k} := {values[k]!r} refused: {r.reason}')
 
-    def run(self, run_id: str, path_ids, accept_timeout: float = WAIT, **settings) -> Timed:
+    def run(self, run_id: str, path_ids, accept_timeout: float = WAIT,
+            topic_timeout: float = WAIT, **settings) -> Timed:
         """One Optimize goal on ``path_ids`` with RunSettings ``settings``, timed; raises
-        NotAccepted if it is not accepted within ``accept_timeout`` seconds."""
+        NotAccepted if it is not accepted within ``accept_timeout`` seconds, NotHeard if
+        its result is not heard on the topic within ``topic_timeout`` seconds of the
+        action's result."""
         from dimopt_ros.wire.goals import goal, run_settings
         from dimopt_ros.wire.results import result_from_msg
         g = goal(run_id, path_ids=path_ids, settings=run_settings(**settings))
@@ -326,9 +337,13 @@ class Client:
         self.ros.spin_until(done.done, what=f'the result of {run_id}', failed=self.failed,
                             step=0.002)
         t_done = time.perf_counter()
-        self.ros.spin_until(lambda: run_id in self.result_at, what=f'{run_id} on the topic',
-                            failed=self.failed, step=0.002)
         msg = done.result().result.result
+        try:
+            self.ros.spin_until(lambda: run_id in self.result_at, timeout=topic_timeout,
+                                what=f'{run_id} on the topic', failed=self.failed,
+                                step=0.002)
+        except TimeoutError:
+            raise NotHeard(run_id) from None
         out = result_from_msg(msg)
         if not out['success']:
             raise RuntimeError(f'run {run_id} failed: {out["message"]}')

@@ -223,12 +223,11 @@ def test_replay_keeps_the_timing_the_offset_and_loops(tmp_path, ros):
     finally:
         proc.wait(timeout=WAIT)
     assert [i for _, i in arrivals] == list(range(len(gaps) + 1))
-    # on schedule: none early, the whole span the recorded one (a busy machine may delay
-    # single messages: the replay keeps to the recorded times, it does not drift)
-    t = np.array([a for a, _ in arrivals]) - arrivals[0][0]
+    # on schedule: each arrival at its recorded time after the start, give or take what a
+    # busy machine delays a single message by (the replay keeps to the times, no drift)
+    t = np.array([a for a, _ in arrivals])
     due = np.concatenate([[0.0], np.cumsum(gaps)])
-    assert np.all(t >= due - 0.02), (t, due)
-    assert t[-1] == pytest.approx(due[-1], rel=0.1)
+    assert np.ptp(t - due) < 0.15, (t - t[0], due)
     arrivals.clear()
     proc = subprocess.Popen([executable('replay'), path, '--start-offset', '0.5',
                              '--wait-for-subscribers'])

@@ -234,14 +234,10 @@ class RunSession:
             self._record('status', self.ports.exact(msg))
 
     def _finish(self, result, message: str, outcome: str, entries: list, weights) -> None:
-        ports, problem = self.ports, self.problem
-        ev = self.evaluator
+        """The run's end: final status, visuals, result (published, recorded), the file
+        closed (the requester told once it is finished)."""
+        ports, problem, ev = self.ports, self.problem, self.evaluator
         counts = dict(ev.counts) if ev else {}
-        self._flush_status()
-        best = problem.best() if problem is not None else None
-        self._status = (outcome, 'final', problem.batches if problem else 0,
-                        problem.evaluations if problem else 0,
-                        best.links if best else None, best.objective if best else 0.0, message)
         self._flush_status()
         urdf, visuals = '', {}
         if result is not None:
@@ -254,6 +250,11 @@ class RunSession:
         early = self.recorder.error if self.recorder is not None else None
         if early and result is not None:
             result, message, outcome = None, f'run failed: {early}', 'failed'
+        best = problem.best() if problem is not None else None
+        self._status = (outcome, 'final', problem.batches if problem else 0,
+                        problem.evaluations if problem else 0,
+                        best.links if best else None, best.objective if best else 0.0, message)
+        self._flush_status()
         msg = result_msg(self.run_id, result, outcome, message, counts,
                          json.dumps(self.cfg.settings_json()),
                          json.dumps(self._task_json(entries, weights)), urdf,
@@ -262,32 +263,46 @@ class RunSession:
         ports.publish['result'](msg)
         for key, vmsg in visuals.items():
             ports.publish[key](vmsg)
-        if self.job.on_feedback is not None and self._status is None:
-            pass
-        if self.recorder is not None:
-            for key, vmsg in visuals.items():
-                self._record(key, ports.exact(vmsg))
-            if result is not None and self.cfg.loop.record_joint_states == 'best':
-                pass       # the best design's stream: recorded with the trajectory
-            self._record('result', ports.exact(msg))
-            done = self.job.on_done
-            self.recorder.close({
-                'outcome': outcome, 'message': message, 'finished_ns': time.time_ns(),
-                'evaluations': problem.evaluations if problem else 0,
-                'links': list(result.links) if result else None,
-                'objective': result.objective if result else None,
-                'evaluations_per_node': counts,
-                'ignored_profiles': dict(ev.ignored) if ev else {}},
-                lambda error: self._recorded(error, msg, done))
-        else:
-            self.job.on_done(msg)
         ports.log.info(f'run {self.run_id} ({self.cfg.search.method} on '
                        f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
+        if self.recorder is None:
+            self.job.on_done(msg)
+            return
+        for key, vmsg in visuals.items():
+            self._record(key, ports.exact(vmsg))
+        if result is not None and self.cfg.loop.record_joint_states == 'best':
+            self._record_best_stream(result.links, entries[0])
+        self._record('result', ports.exact(msg))
+        self.recorder.close({
+            'outcome': outcome, 'message': message, 'finished_ns': time.time_ns(),
+            'evaluations': problem.evaluations if problem else 0,
+            'links': list(result.links) if result else None,
+            'objective': result.objective if result else None,
+            'evaluations_per_node': counts,
+            'ignored_profiles': dict(ev.ignored) if ev else {}},
+            lambda error: self._recorded(error, msg, self.job.on_done))
+
+    def _record_best_stream(self, links, entry) -> None:
+        """``record_joint_states:=best``: the joint-state stream of the optimum only (on
+        the task's first path, by the in-process model the optimum was checked with)."""
+        from ..core.evaluate import evaluate
+        from ..wire.joint_states import joint_state_rows, row_stamps
+        ev = evaluate(entry.path, links, self.cfg.material)
+        topic, type_name, qos = self.ports.topics['joint_states']
+        now = time.time_ns()
+        for k, data in enumerate(joint_state_rows(f'{self.run_id}/best',
+                                                  row_stamps(now, entry.path.times),
+                                                  ev.q[0], ev.qd[0], ev.tau[0])):
+            self.recorder.record(topic, type_name, qos, data, now + k)
 
     def _recorded(self, error: Optional[str], msg, done) -> None:
-        """The recording is finished (``error`` None) or failed."""
+        """The recording is finished (``error`` None) or failed: then the requester's
+        result says so, and a status on dimopt/status (the result topic had it first)."""
         if error is not None:
             self.ports.log.error(f'run {self.run_id}: {error}')
+            self.ports.publish['status'](status_msg(
+                self.run_id, 'failed', 'recording', 0, 0, None, 0.0,
+                f'recording failed: {error}', stamp=self.ports.now(), frame_id=self.frame_id))
             msg.success = False
             msg.outcome = 'failed'
             msg.message = f'recording failed: {error}'

@@ -1,6 +1,6 @@
-"""The optimiser node's glue to ROS, kept out of the node itself: the worker that runs
-queued runs one after another, the Optimize action server, the query of the trajectory
-node's current paths, and the visuals of a design.
+"""The optimiser node's glue to ROS, kept out of the node itself: the paths it takes in,
+the worker that runs queued runs one after another, the Optimize action server, the query
+of the trajectory node's current paths, and the visuals of a design.
 """
 from __future__ import annotations
 
@@ -14,12 +14,80 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 
+from rclpy.serialization import deserialize_message, serialize_message
+
 from ..core.errors import DimoptError
 from ..core.evaluate import evaluate
 from ..loop.jobs import Job
+from ..loop.paths import KnownPath, PathBook
 from ..loop.session import RunSession
+from ..wire import topics as T
 from ..wire import visuals
-from ..wire.results import feedback_msg
+from ..wire.paths import (nav_path_id, path_digest, path_from_msg, path_from_nav, path_index,
+                          path_info, path_to_msg, read_path)
+from ..wire.results import exact_cdr, feedback_msg, status_msg
+
+
+def exact(msg) -> bytes:
+    """A message's CDR bytes as recorded (without rmw's trailing padding)."""
+    return exact_cdr(msg, serialize_message, deserialize_message)
+
+
+class PathIntake:
+    """Paths into the node's :class:`~dimopt_ros.loop.paths.PathBook`: any node's
+    CartesianPath on ``dimopt/path`` (raw), another planner's nav_msgs/Path on
+    ``dimopt/path_input`` (given an id, republished on ``dimopt/path`` for the dynamics
+    nodes), an Optimize goal's paths; the index of them on ``dimopt/paths``. Whatever a
+    message holds, a bad one is logged and dropped."""
+
+    def __init__(self, node, book: PathBook, publish_path, publish_index) -> None:
+        self._node, self.book = node, book
+        self._publish_path, self._publish_index = publish_path, publish_index
+        node.create_subscription(T.PATH.type, T.PATH.name, self.on_path, T.PATH.qos, raw=True)
+        node.create_subscription(T.PATH_INPUT.type, T.PATH_INPUT.name, self.on_nav,
+                                 T.PATH_INPUT.qos)
+
+    def _reject(self, what: str, e: Exception) -> None:
+        self._node.get_logger().warning(f'rejected {what}: {str(e)[:200]}')
+
+    def on_path(self, data: bytes) -> None:
+        try:
+            msg = read_path(data)
+            path = path_from_msg(msg)
+        except Exception as e:            # noqa: BLE001 - any message: refused, not fatal
+            self._reject('path', e)
+            return
+        self.book.add(KnownPath(msg.path_id, path, path_digest(path), bytes(data),
+                                'dimopt/path', msg.header.frame_id))
+
+    def on_nav(self, msg) -> None:
+        try:
+            path = path_from_nav(msg)
+            pid = nav_path_id(msg, path)
+            out = path_to_msg(path, pid, msg.header.frame_id or 'base_link')
+        except Exception as e:            # noqa: BLE001 - refused with the reason
+            self._reject('nav_msgs/Path', e)
+            return
+        if self.book.add(KnownPath(pid, path, path_digest(path), exact(out), 'path_input',
+                                   out.header.frame_id)):
+            self._publish_path(out)        # the dynamics nodes get it too
+
+    def goal_paths(self, msgs) -> tuple:
+        """An Optimize goal's paths, checked, kept and published: ``(id, Path, bytes)``."""
+        out = []
+        for m in msgs:
+            path = path_from_msg(m)
+            raw = exact(m)
+            self.book.add(KnownPath(m.path_id, path, path_digest(path), raw, 'goal',
+                                    m.header.frame_id))
+            self._publish_path(m)
+            out.append((m.path_id, path, raw))
+        return tuple(out)
+
+    def index(self) -> None:
+        infos = [path_info(e.path_id, e.path, e.source, e.frame_id) for e in self.book.entries()]
+        self._publish_index(path_index('', infos, self._node.get_clock().now().nanoseconds
+                                       * 1e-9))
 
 
 class Worker:
@@ -48,6 +116,8 @@ class Worker:
                                            f'({self._queue.maxsize} runs waiting)'))
             return False
         self._ids.add(run_id)
+        self.ports.publish['status'](status_msg(run_id, 'queued', 'queued', 0, 0, None, 0.0,
+                                                stamp=self.ports.now()))
         return True
 
     def _serve(self) -> None:

@@ -17,7 +17,6 @@ import sys
 
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.serialization import deserialize_message, serialize_message
 
 from ..core.errors import DimoptError
 from ..core.evaluate import Material
@@ -25,19 +24,18 @@ from ..core.search import SearchSettings
 from ..loop.config import LoopSettings
 from ..loop.handshake import Handshake, dynamics_nodes
 from ..loop.jobs import Job, make_config, new_run_id, overrides_from_msg
-from ..loop.paths import KnownPath, PathBook
+from ..loop.paths import PathBook
 from ..loop.session import Ports
 from ..recording.process import RecorderProcess, Recorders
 from ..recording.qos import qos_yaml
 from ..recording.schema import ros_type_name
 from ..wire import topics as T
-from ..wire.paths import nav_path_id, path_digest, path_from_msg, path_from_nav, path_index, \
-    path_info, path_to_msg, read_path
 from ..wire.codec import codec
-from ..wire.results import exact_cdr, result_msg
+from ..wire.results import result_msg
 from .lane import Lane
 from .main import run_node
-from .optimizer_io import GoalServer, Worker, design_visuals, trajectory_paths
+from .optimizer_io import (GoalServer, PathIntake, Worker, design_visuals, exact,
+                           trajectory_paths)
 from .params import accept, declare_settings, refuse, values
 
 CLASSES = (SearchSettings, Material, LoopSettings)
@@ -55,10 +53,11 @@ class OptimizerNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(lambda _: setattr(self, 'params', self._params()))
         loop = self.params[LoopSettings]
-        self.book = PathBook(loop['max_paths'], self._index)
         self._handshake = Handshake()
         self.pubs = {k: self.create_publisher(t.type, t.name, t.qos) for k, t in (
             *RECORDED.items(), ('paths', T.PATHS))}
+        self.intake = PathIntake(self, PathBook(loop['max_paths'], lambda: self.intake.index()),
+                                 self.pubs['path'].publish, self.pubs['paths'].publish)
         self._recorders = RecorderProcess() if loop['recorder'] == 'process' else Recorders()
         self._client = AsyncParameterClient(self, loop['trajectory_node'])
         ports = Ports(
@@ -67,21 +66,17 @@ class OptimizerNode(Node):
              for k, t in RECORDED.items()},
             lambda: dynamics_nodes(self, self.resolve_topic_name(T.CANDIDATES.name),
                                    self.resolve_topic_name(T.PROFILES.name)),
-            self._ping, self.book,
+            self._ping, self.intake.book,
             lambda timeout: trajectory_paths(self, self._client, timeout), self._recorders,
             self.get_logger(), lambda: self.get_clock().now().nanoseconds * 1e-9,
-            lambda msg: exact_cdr(msg, serialize_message, deserialize_message),
-            design_visuals)
+            exact, design_visuals)
         self.worker = Worker(self, ports, loop['max_queue'], self._refused)
-        self.create_subscription(T.PATH.type, T.PATH.name, self._on_path, T.PATH.qos, raw=True)
-        self.create_subscription(T.PATH_INPUT.type, T.PATH_INPUT.name, self._on_nav,
-                                 T.PATH_INPUT.qos)
         self._lane = Lane(self, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
                           self._on_profiles, loop['hot_path_thread'])
         self.create_subscription(T.RUN_REQUEST.type, T.RUN_REQUEST.name, self._on_request,
                                  T.RUN_REQUEST.qos)
         self._goals = GoalServer(self, T.ACTION, self._goal_job, self.worker)
-        self._index()
+        self.intake.index()
         if loop['autostart']:
             self.worker.submit(self._job(loop['run_id'], (), (), {}))
 
@@ -104,34 +99,6 @@ class OptimizerNode(Node):
             run_id, loop['timeout'], self.worker.ports.evaluators,
             lambda: self._lane.sub.get_publisher_count() > 0, self.pubs['candidates'].publish,
             cancelled, loop['min_evaluators'])
-
-    def _on_path(self, data: bytes) -> None:
-        try:
-            msg = read_path(data)
-            path = path_from_msg(msg)
-        except Exception as e:            # noqa: BLE001 - any message: counted, not fatal
-            self.get_logger().warning(f'rejected path: {str(e)[:200]}')
-            return
-        self.book.add(KnownPath(msg.path_id, path, path_digest(path), bytes(data),
-                                'dimopt/path', msg.header.frame_id))
-
-    def _on_nav(self, msg) -> None:
-        try:
-            path = path_from_nav(msg)
-            pid = nav_path_id(msg, path)
-            out = path_to_msg(path, pid, msg.header.frame_id or 'base_link')
-            raw = exact_cdr(out, serialize_message, deserialize_message)
-        except Exception as e:            # noqa: BLE001 - refused with the reason
-            self.get_logger().warning(f'rejected nav_msgs/Path: {str(e)[:200]}')
-            return
-        if self.book.add(KnownPath(pid, path, path_digest(path), raw, 'path_input',
-                                   out.header.frame_id)):
-            self.pubs['path'].publish(out)      # the dynamics nodes get it too
-
-    def _index(self) -> None:
-        infos = [path_info(e.path_id, e.path, e.source, e.frame_id) for e in self.book.entries()]
-        self.pubs['paths'].publish(path_index('', infos, self.get_clock().now().nanoseconds
-                                              * 1e-9))
 
     def _on_profiles(self, batch: list) -> None:
         job = self.worker.current
@@ -172,17 +139,9 @@ class OptimizerNode(Node):
 
     def _goal_job(self, goal, on_done, feedback) -> Job:
         try:
-            paths = []
-            for k, m in enumerate(goal.paths):
-                path = path_from_msg(m)
-                paths.append((m.path_id, path, exact_cdr(m, serialize_message,
-                                                         deserialize_message)))
-                self.book.add(KnownPath(m.path_id, path, path_digest(path), paths[-1][2],
-                                        'goal', m.header.frame_id))
-                self.pubs['path'].publish(m)
             return self._job(goal.run_id or new_run_id(), goal.path_ids, goal.weights,
-                             overrides_from_msg(goal.settings), tuple(paths), on_done,
-                             feedback)
+                             overrides_from_msg(goal.settings),
+                             self.intake.goal_paths(goal.paths), on_done, feedback)
         except DimoptError as e:
             job = Job.failed(goal.run_id)
             on_done(self._refused(job, str(e)))

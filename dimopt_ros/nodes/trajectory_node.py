@@ -27,6 +27,7 @@ from .main import run_node
 from .params import accept, declare_settings, refuse, values
 
 OWN = ('path_ids', 'weights')     # set by the node itself
+VIZ_POSES = 2000                  # poses of dimopt/path_viz at most (for viewers)
 
 
 def task_paths(settings: TrajectorySettings, task_file: str) -> list:
@@ -97,7 +98,7 @@ class TrajectoryNode(Node):
             path_id = f'{self._token}-{self._count}{suffix}'
             self._pub.publish(path_to_msg(path, path_id, frame, now))
             ids.append(path_id)
-        self._viz.publish(path_to_nav(self._paths[0][0], frame, now))
+        self._viz.publish(path_to_nav(self._paths[0][0], frame, now, VIZ_POSES))
         self._own = True
         try:
             self.set_parameters([Parameter('path_ids', value=ids),

@@ -104,13 +104,19 @@ def path_from_msg(msg: CartesianPath) -> Path:
     return Path(spec, path.times, path.positions, path.velocities, path.accelerations)
 
 
-def path_to_nav(path: Path, frame_id: str = 'base_link', stamp: float = 0.0) -> NavPath:
+def path_to_nav(path: Path, frame_id: str = 'base_link', stamp: float = 0.0,
+                max_poses: int = 0) -> NavPath:
     """A nav_msgs/Path for RViz/Foxglove; pose stamps are ``stamp`` + the row's time (a
-    knot's second row is left out: poses are instants)."""
+    knot's second row is left out: poses are instants); at most ``max_poses`` (evenly
+    spread, both ends kept; 0: all) - a pose is a Python object each."""
     msg = NavPath()
     msg.header.frame_id = frame_id
     msg.header.stamp = time_to_msg(stamp)
     keep = np.concatenate([[True], np.diff(path.times) > 0])
+    if max_poses and keep.sum() > max_poses:
+        rows = np.flatnonzero(keep)
+        keep = np.zeros_like(keep)
+        keep[rows[np.unique(np.linspace(0, rows.size - 1, max_poses).round().astype(int))]] = True
     for t, p in zip(path.times[keep], path.positions[keep]):
         pose = PoseStamped()
         pose.header.frame_id = frame_id
