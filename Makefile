@@ -49,10 +49,12 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py setup.cfg package.xml resource/dimopt
 
 test: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
+	$(PY) -m mypy dimopt_ros
 	$(PY) -m pytest -q tests
 
 lint: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
+	$(PY) -m mypy dimopt_ros
 
 # discovery stays on this machine unless the caller says otherwise
 DISCOVERY := ROS_AUTOMATIC_DISCOVERY_RANGE=$${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
@@ -87,4 +89,4 @@ gallery: setup
 	mkdir -p bags/examples/gallery
 	cp build/study-paper/figures/directions.png build/study-paper/figures/tables.png \
 	    build/study-paper/figures/objective_map.png build/study-paper/figures/torques.png \
-	    build/gallery-run/convergence.png bags/examples/gallery/
+	    build/gallery-run/convergence.png build/gallery-run/arm.png bags/examples/gallery/

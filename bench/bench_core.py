@@ -4,7 +4,7 @@
    same arm and joint trajectory (N = 1000, with a payload); goal >= 10x. Also the whole
    evaluation (reach checks + IK + dynamics) both ways, without (goal >= 5x) and with the
    exact gradient (goal >= 2x); then the same in a fresh process with the C allocator's
-   defaults (DIMOPT_MALLOC_TUNING=0, see dimopt_ros.core.evaluate.tune_allocator).
+   defaults (DIMOPT_MALLOC_TUNING=0, see dimopt_ros.core.memory.tune_allocator).
 2. wall time of one default (global) optimisation on a paper-like case (N = 100; goal
    <= 20 ms) and the evaluation counts and times of dfp, slsqp and global.
 Run: make bench (or .venv/bin/python bench/bench_core.py; --kernel for part 1 only).
@@ -19,11 +19,14 @@ import time
 
 from dimopt_ros.core.case import Case
 from dimopt_ros.core.dynamics import newton_euler
-from dimopt_ros.core.evaluate import ALLOCATOR_ENV, ALLOCATOR_TUNED, Material, evaluate
+from dimopt_ros.core.evaluate import Material, evaluate
+from dimopt_ros.core.memory import ALLOCATOR_ENV, tune_allocator_unless_disabled
 from dimopt_ros.core.kinematics import inverse_kinematics, path_geometry
 from dimopt_ros.core.pinocchio_backend import rnea_torques
 from dimopt_ros.core.search import SearchSettings
 from dimopt_ros.core.trajectory import PathSpec, make_path
+
+ALLOCATOR_TUNED = tune_allocator_unless_disabled()     # as the programs of dimopt_ros do
 
 
 def best_time(fn, repeat: int) -> float:

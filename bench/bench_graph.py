@@ -9,19 +9,23 @@ round by round, with the baseline loop's. Medians; the change of a median with a
 interval from resampling the rounds.
 
 a. one optimisation through the graph (goal sent to action result; not recorded) vs the
-   same in-process (Problem + optimize), for global (default) and slsqp: goal <= 3x;
+   same in-process (Problem + optimize), for global (default) and slsqp: goal <= 3x; where
+   the graph's time goes: the optimiser's run (the result's finished - started) and the
+   same search run from this process over the dynamics node of another loop;
 b. recording: the same global run not recorded, recorded without the joint-state streams
-   (record_joint_states:=off) and with them (all), the same processes (parameters set
-   between runs): goal <= +10 % a run (goal sent to the result on dimopt/result); bytes
-   per evaluation of the file; how long after the result the file is finished (the
-   action's result); goal sent to finished file against the baseline's goal to result;
+   (record_joint_states:=off) and with them (all), in a loop of its own, the same
+   processes (parameters set between runs): goal <= +10 % a run (goal sent to the result
+   on dimopt/result); bytes per evaluation of the file; how long after the result the
+   file is finished (the action's result); goal sent to finished file against the
+   baseline's;
 c. ablations, each mechanism off in a loop of its own against the baseline loop: how
    much longer a run takes without it (the project keeps a speed mechanism only if it
    buys >= 5 %): the hot-path thread (hot_path_thread:=false on the dynamics node and the
    optimiser), our CDR codec (wire_codec:=rclpy on both), the recorder process
-   (recorder:=inline on the optimiser; recorded runs, with and without the streams), the
-   allocator setting (DIMOPT_MALLOC_TUNING=0 for the node processes); and a second
-   default loop against the baseline (what the placement of the processes alone gives);
+   (recorder:=inline on the optimiser; recorded runs, with and without the streams, and
+   4 goals sent at once), the allocator setting (DIMOPT_MALLOC_TUNING=0 for the node
+   processes; at N = 101 and 1 001); and a second default loop against the baseline (what
+   the placement of the processes alone gives: the noise floor of these comparisons);
 d. a slow evaluator (2 dynamics nodes sleeping delay:=0.02 s a batch): wall time, rounds
    and evaluations of the default global search (action goal; and run from this process
    over the same nodes) against the former global search (bench_search.former_global,
@@ -167,10 +171,10 @@ class Bench:
               f'           {out["evaluations"]} evaluations, {out["rounds"]} rounds; same '
               f'optimum: {same(out, local)} (from here: {same(mine, local)});\n'
               f'           of the graph\'s time {ms(session).strip()} in the optimiser\'s '
-              f'run (paths, handshake, search, check: '
+              f'run (paths, handshake, search, check, visuals: '
               f'{(session - t_local) / out["rounds"] * 1e3:.2f} ms a round more than '
               f'in-process), {ms(t_graph - session).strip()} around it (goal, queue, '
-              'visuals, result, action);\n'
+              'result, action);\n'
               f'           from here {ms(median(here_t)).strip()} '
               f'({median(here_t) / t_local:.2f}x in-process; handshake and search): '
               f'{(median(here_t) - t_local) / out["rounds"] * 1e3:.2f} ms a round more '

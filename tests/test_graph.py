@@ -121,3 +121,43 @@ def test_run_through_dimopt_run_equals_in_process(tmp_path):
     for key in local:
         assert key in out, key
     assert math.isfinite(out['objective'])
+
+
+def test_evaluators_without_jacobians_are_searched_derivative_free(procs, ros):
+    """A dynamics node that answers without gradients (as one of another stack): the
+    search goes on with finite differences, as in-process with an evaluator that withholds
+    them, and reaches the optimum."""
+    from conftest import Client
+    from dimopt_ros.core.score import InProcessEvaluator
+    procs.start('trajectory_node', 'trajectory_node', **CASE)
+    procs.start('dynamics_node', 'plain', gradients=False)
+    procs.start('optimizer_node', 'optimizer_node')
+    out = Client(ros).optimize(run_id='no-jacobians')
+    problem = Problem(SPEC)
+    local = optimize(Problem(SPEC, evaluator=InProcessEvaluator(problem.paths,
+                                                                gradients=False)))
+    exact = in_process()
+    assert out['success'], out['message']
+    assert out['gradient'] == 'finite differences' == local.gradient
+    assert out['evaluations'] == local.evaluations <= 150
+    assert out['objective'] == pytest.approx(local.objective, rel=1e-9)
+    assert out['objective'] == pytest.approx(exact.objective, rel=1e-6)
+
+
+def test_a_long_path_in_small_memory_through_the_graph(procs, ros):
+    """N = 20 001 with 2 MB of working memory for the dynamics node's evaluations (many
+    chunks) and the optimiser's: the optimum of the in-process search, lean answers."""
+    from conftest import Client
+    spec = PathSpec(tuple(CASE['start']), tuple(CASE['goal']), duration=1.0, samples=20001)
+    procs.start('trajectory_node', 'trajectory_node', samples=20001, **CASE)
+    procs.start('dynamics_node', 'dyn', memory_mb=2.0, stream_joint_states=False)
+    procs.start('optimizer_node', 'optimizer_node', memory_mb=2.0,
+                record_joint_states='off')
+    out = Client(ros).optimize(run_id='long', timeout=300)
+    local = in_process(spec, search=SearchSettings(memory_mb=2.0))
+    assert out['success'], out['message']
+    assert out['objective'] == pytest.approx(local.objective, rel=1e-9)
+    np.testing.assert_allclose(out['links'], local.links, atol=1e-9)
+    import os
+    size = os.path.getsize(out['recording'])
+    assert size / out['evaluations'] < 0.4e6 * 2          # ~ torques only: 0.48 MB raw

@@ -26,24 +26,30 @@ same kinematics and dynamics code runs on float arrays (values only) or on compl
 """
 from __future__ import annotations
 
+from typing import Any, Sequence, cast
+
 import numpy as np
 from numpy.typing import NDArray
 
 DIRECTIONS = 3     # the link lengths a1, a2, a3
 STEP = 2.0 ** -330  # the imaginary step h (about 4.6e-100; a power of 2: exact scaling)
 
+# a quantity of the kernel: a real array (values only) or a complex one (values and
+# derivatives, see seed), (3 D, N), (3 D, 1), (D, N) or a path constant (N,)
+Batch = NDArray[Any]
 
-def seed(links: NDArray[np.float64]) -> tuple:
+
+def seed(links: NDArray[np.float64]) -> tuple[Batch, Batch, Batch]:
     """Complex columns ``(a1, a2, a3)``, each (3 D, 1), of D designs ``links`` (D, 3):
     copy j carries the derivative direction d/da_(j+1)."""
     D = links.shape[0]
     cols = np.tile(links, (DIRECTIONS, 1)).astype(complex)
     for j in range(DIRECTIONS):
         cols[j * D:(j + 1) * D, j] += 1j * STEP
-    return tuple(cols[:, j:j + 1] for j in range(DIRECTIONS))
+    return cast('tuple[Batch, Batch, Batch]', tuple(cols[:, j:j + 1] for j in range(DIRECTIONS)))
 
 
-def primal(x):
+def primal(x: Batch) -> Batch:
     """The values: ``x`` itself if real, else the real part of its first copy (the first
     third of the rows of a batch array; a path constant (N,) has no copies)."""
     if not np.iscomplexobj(x):
@@ -54,7 +60,7 @@ def primal(x):
     return x.real[:x.shape[0] // DIRECTIONS]
 
 
-def jacobian(comps, D: int, N: int) -> NDArray[np.float64]:
+def jacobian(comps: Sequence[Batch], D: int, N: int) -> NDArray[np.float64]:
     """The derivatives of batch quantities ``comps`` (K of them, each (3 D, N) or
     broadcasting to it) as a (D, N, K, 3) array: [i, n, k, j] = d comps[k][i, n] / d
     a_(j+1); a real component (a path constant) does not depend on the links: zeros."""
@@ -66,7 +72,7 @@ def jacobian(comps, D: int, N: int) -> NDArray[np.float64]:
     return np.ascontiguousarray(out.transpose(2, 3, 0, 1))
 
 
-def sqrt(x, sign: float = 1.0):
+def sqrt(x: Batch, sign: float = 1.0) -> Batch:
     """``sign * sqrt(x)`` for x > 0; on a dual, by the dual rule (sqrt x)' = x' / (2 sqrt x)
     (numpy's complex square root is exact too, but several times slower)."""
     if not np.iscomplexobj(x):
@@ -78,7 +84,7 @@ def sqrt(x, sign: float = 1.0):
     return out
 
 
-def clip(x, lo: float, hi: float):
+def clip(x: Batch, lo: float, hi: float) -> Batch:
     """``x`` with its value clipped to [lo, hi] IN PLACE (derivatives kept); ``x`` must be
     a fresh array."""
     part = x.real          # a view (x itself for a real array)

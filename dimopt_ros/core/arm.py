@@ -13,7 +13,7 @@ tool point), y along y1 (parallel to joints 2 and 3, whose axes are -y), z = x c
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,18 +25,20 @@ from .validate import positive
 ELBOWS = ('up', 'down')
 
 # the material settings shared by Arm and Material (evaluate.py): declared once here
-MASS_PER_LENGTH = dict(doc='mass per unit length of every link', unit='kg/m', lo=1e-9,
-                       hi=1e9)
-RADIUS = dict(doc='radius of every link (solid cylinders)', unit='m', lo=1e-6, hi=1e3)
-GRAVITY = dict(doc='gravity along -z0 (0 = off)', unit='m/s^2', lo=0.0, hi=1e3)
-PAYLOAD_MASS = dict(doc='mass of the payload at the tool point (end of link 3)',
-                    unit='kg', lo=0.0, hi=1e6)
-PAYLOAD_INERTIA = dict(doc="principal moments of inertia of the payload about its centre, "
-                           "along link 3's frame axes x (along link 3), y (joint axes), z",
-                       unit='kg m^2', lo=0.0, hi=1e6)
+MASS_PER_LENGTH: dict[str, Any] = dict(doc='mass per unit length of every link', unit='kg/m',
+                                       lo=1e-9, hi=1e9)
+RADIUS: dict[str, Any] = dict(doc='radius of every link (solid cylinders)', unit='m', lo=1e-6,
+                              hi=1e3)
+GRAVITY: dict[str, Any] = dict(doc='gravity along -z0 (0 = off)', unit='m/s^2', lo=0.0, hi=1e3)
+PAYLOAD_MASS: dict[str, Any] = dict(doc='mass of the payload at the tool point (end of link 3)',
+                                    unit='kg', lo=0.0, hi=1e6)
+PAYLOAD_INERTIA: dict[str, Any] = dict(
+    doc="principal moments of inertia of the payload about its centre, "
+        "along link 3's frame axes x (along link 3), y (joint axes), z",
+    unit='kg m^2', lo=0.0, hi=1e6)
 
 
-def check_payload_inertia(value) -> None:
+def check_payload_inertia(value: Sequence[float]) -> None:
     """Three moments (check_settings has checked each entry)."""
     if len(value) != 3:
         raise InvalidParameterError('payload_inertia', list(value),
@@ -68,7 +70,7 @@ class Arm:
         check_payload_inertia(self.payload_inertia)
 
     @classmethod
-    def from_links(cls, links: Sequence[float], **material) -> 'Arm':
+    def from_links(cls, links: Sequence[float], **material: Any) -> 'Arm':
         """Build from ``[a1, a2, a3]``."""
         if len(links) != 3:
             raise InvalidParameterError('links', list(links), 'must be 3 lengths a1 a2 a3')
@@ -85,7 +87,7 @@ class Arm:
         return self.mass_per_length * self.links
 
 
-def cylinder_inertia(mass, length, radius):
+def cylinder_inertia(mass: Any, length: Any, radius: Any) -> tuple[Any, Any]:
     """Principal inertias [kg m^2] of a solid cylinder about its centre of mass.
 
     Returns ``(axial, transverse)``: ``m r^2 / 2`` and ``m (3 r^2 + L^2) / 12``. Works on

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import asdict, dataclass, field
-from typing import Optional
+from typing import Any, Callable, Optional
 
 from .errors import InvalidParameterError
 from .evaluate import Material
@@ -19,7 +19,7 @@ from .trajectory import PathSpec
 LEGACY_SEARCH_KEYS = ('grid', 'random_points', 'refine')   # settings of the former global
 
 
-def _known(cls, d: dict, where: str) -> dict:
+def _known(cls: type, d: dict[str, Any], where: str) -> dict[str, Any]:
     names = {f.name for f in dataclasses.fields(cls) if not f.name.startswith('_')}
     for key in d:
         if key not in names:
@@ -46,7 +46,8 @@ class Case:
 
     @classmethod
     def single(cls, spec: PathSpec, material: Material = Material(),
-               search: SearchSettings = SearchSettings(), torque_limits=None) -> 'Case':
+               search: SearchSettings = SearchSettings(),
+               torque_limits: Optional[tuple[float, ...]] = None) -> 'Case':
         """A case of one path (with optional torque limits [N m])."""
         return cls(Task.of(spec, torque_limits), material, search)
 
@@ -55,7 +56,7 @@ class Case:
         """The spec of the first path (the path of a one-path case)."""
         return self.task.specs()[0]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         out = {'task': self.task.to_dict(), 'material': asdict(self.material),
                'search': asdict(self.search)}
         if len(self.task) == 1 and self.path is not None:
@@ -63,7 +64,7 @@ class Case:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict) -> 'Case':
+    def from_dict(cls, d: dict[str, Any]) -> 'Case':
         search = {k: v for k, v in dict(d.get('search', {})).items()
                   if k not in LEGACY_SEARCH_KEYS}
         material = Material(**_known(Material, dict(d.get('material', {})), 'material'))
@@ -76,9 +77,11 @@ class Case:
             raise InvalidParameterError('task', None, 'missing (task or path)')
         return cls(task, material, settings)
 
-    def problem(self, evaluator=None, observer=None) -> Problem:
+    def problem(self, evaluator: Optional[Callable[..., Any]] = None,
+                observer: Optional[Callable[[Problem], None]] = None) -> Problem:
         return Problem(self.task, self.material, self.search, evaluator, observer)
 
-    def solve(self, evaluator=None, observer=None) -> SearchResult:
+    def solve(self, evaluator: Optional[Callable[..., Any]] = None,
+              observer: Optional[Callable[[Problem], None]] = None) -> SearchResult:
         """Run the search in-process (or through ``evaluator``)."""
         return optimize(self.problem(evaluator, observer))

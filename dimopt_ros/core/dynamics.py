@@ -49,14 +49,20 @@ Every quantity may be a float, a (D, N) array or a complex array of
 """
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from . import ad
 from .arm import cylinder_inertia
 from .kinematics import JointMotion
 
 
-def newton_euler(motion: JointMotion, a1, a2, a3, mass_per_length, radius, gravity,
-                 payload_mass=0.0, payload_inertia=(0.0, 0.0, 0.0)):
+def newton_euler(motion: JointMotion, a1: ad.Batch, a2: ad.Batch, a3: ad.Batch,
+                 mass_per_length: float, radius: float, gravity: float,
+                 payload_mass: float = 0.0,
+                 payload_inertia: Sequence[float] = (0.0, 0.0, 0.0)
+                 ) -> tuple[ad.Batch, ad.Batch, ad.Batch]:
     """Joint torques ``(tau1, tau2, tau3)`` [N m] for the joint motion and the design.
 
     The payload (mass [kg], principal inertias about its centre [kg m^2] in link 3's

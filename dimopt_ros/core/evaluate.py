@@ -9,17 +9,17 @@ dynamics, carried as complex numbers: see :mod:`dimopt_ros.core.ad`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import ad
 from .arm import ELBOWS, GRAVITY, MASS_PER_LENGTH, PAYLOAD_INERTIA, PAYLOAD_MASS, RADIUS, \
     Arm, check_payload_inertia
 from .dynamics import newton_euler
 from .errors import InvalidParameterError
-from .kinematics import dual_geometry, inverse_kinematics, path_geometry, \
+from .kinematics import PathGeometry, dual_geometry, inverse_kinematics, path_geometry, \
     raise_unreachable, reach_violations
 from .settings import check_settings, setting
 from .trajectory import Path
@@ -57,7 +57,7 @@ class Material:
         check_settings(self)
         check_payload_inertia(self.payload_inertia)
 
-    def arm(self, links) -> Arm:
+    def arm(self, links: Union[Sequence[float], NDArray[np.float64]]) -> Arm:
         return Arm.from_links(list(map(float, links)), mass_per_length=self.mass_per_length,
                               radius=self.radius, gravity=self.gravity,
                               payload_mass=self.payload_mass,
@@ -83,10 +83,10 @@ class Evaluation:
     dqd: Optional[NDArray[np.float64]]
     dtau: Optional[NDArray[np.float64]]
     feasible: NDArray[np.bool_]
-    reasons: tuple
+    reasons: tuple[str, ...]
 
 
-def check_links(links) -> NDArray[np.float64]:
+def check_links(links: ArrayLike) -> NDArray[np.float64]:
     """Links as a (D, 3) float array of positive finite lengths; raise naming the bad one."""
     arr = np.asarray(links, dtype=float)
     arr = arr.reshape(1, -1) if arr.ndim == 1 else arr
@@ -99,7 +99,7 @@ def check_links(links) -> NDArray[np.float64]:
     return arr
 
 
-def evaluate(path: Path, links, material: Material = Material(), gradient: bool = False,
+def evaluate(path: Path, links: ArrayLike, material: Material = Material(), gradient: bool = False,
              backend: str = 'numpy', margin: float = 0.0, strict: bool = False) -> Evaluation:
     """Inverse kinematics and dynamics of designs ``links`` (D x 3 or 3) along ``path``.
 
@@ -113,7 +113,9 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
     geo = path_geometry(path)
     feasible, details = reach_violations(path, links, margin)
     if strict and not feasible.all():
-        raise_unreachable(path, details[int(np.flatnonzero(~feasible)[0])])
+        detail = details[int(np.flatnonzero(~feasible)[0])]
+        assert detail is not None            # an infeasible design has its violation
+        raise_unreachable(path, detail)
     reasons = tuple('' if d is None else
                     f'{d[0]} at sample {d[1]} (t={path.times[d[1]]:.6g} s): distance '
                     f'{d[2]:.6g} m, limit {d[3]:.6g} m' for d in details)
@@ -123,20 +125,21 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
     if gradient:        # complex-step duals: 3 copies of the batch, one per d/da_j
         cols, geo = ad.seed(links), dual_geometry(path)
     else:
-        cols = tuple(links[:, j:j + 1] for j in range(3))
+        cols = (links[:, 0:1], links[:, 1:2], links[:, 2:3])
     motion = inverse_kinematics(geo, geo.z, geo.zd, geo.zdd, *cols, material.elbow)
     tau = newton_euler(motion, *cols, material.mass_per_length, material.radius,
                        material.gravity, material.payload_mass, material.payload_inertia)
 
-    def stack(comps):
+    def stack(comps: Sequence[ad.Batch]) -> NDArray[np.float64]:
         out = np.empty((D, N, 3))
         for i, c in enumerate(comps):
             out[:, :, i] = ad.primal(c)
         return out
 
-    out = dict(q=stack(motion.q), qd=stack(motion.qd), qdd=stack(motion.qdd), tau=stack(tau),
-               dqd=ad.jacobian(motion.qd, D, N) if gradient else None,
-               dtau=ad.jacobian(tau, D, N) if gradient else None)
+    out: dict[str, Any] = dict(
+        q=stack(motion.q), qd=stack(motion.qd), qdd=stack(motion.qdd), tau=stack(tau),
+        dqd=ad.jacobian(motion.qd, D, N) if gradient else None,
+        dtau=ad.jacobian(tau, D, N) if gradient else None)
     if not feasible.all():
         for arr in out.values():
             if arr is not None:
@@ -144,7 +147,9 @@ def evaluate(path: Path, links, material: Material = Material(), gradient: bool 
     return Evaluation(links, path.times, feasible=feasible, reasons=reasons, **out)
 
 
-def _evaluate_pinocchio(path, geo, links, material, feasible, reasons) -> Evaluation:
+def _evaluate_pinocchio(path: Path, geo: PathGeometry, links: NDArray[np.float64],
+                        material: Material, feasible: NDArray[np.bool_],
+                        reasons: tuple[str, ...]) -> Evaluation:
     from .pinocchio_backend import rnea_torques
     D, N = links.shape[0], path.samples
     q = np.zeros((D, N, 3))

@@ -16,7 +16,7 @@ Noisy positions are smoothed by the same fits (no knot is found then).
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidParameterError
 
@@ -24,7 +24,8 @@ WINDOW = 5                  # samples per local fit
 EXACT = 1e-9                # rms residual / position scale below which a fit is exact
 
 
-def _fits(t: NDArray[np.float64], p: NDArray[np.float64], w: int):
+def _fits(t: NDArray[np.float64], p: NDArray[np.float64], w: int
+          ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Quadratic least-squares fits of every window of ``w`` samples: centres (m,),
     coefficients (m, 3, 3) [c0, c1, c2 per coordinate] about the centre, rms residuals
     (m,)."""
@@ -45,7 +46,8 @@ def _fits(t: NDArray[np.float64], p: NDArray[np.float64], w: int):
     return centre, coef, rms
 
 
-def rates_from_positions(times, positions) -> tuple[NDArray[np.float64], ...]:
+def rates_from_positions(times: ArrayLike, positions: ArrayLike
+                         ) -> tuple[NDArray[np.float64], ...]:
     """``(times, positions, velocities, accelerations)`` of stamped positions (N,) and
     (N, 3), N >= 3, times strictly increasing: the rates by the local fits, knots found
     on the way returned as two rows."""
@@ -71,7 +73,8 @@ def rates_from_positions(times, positions) -> tuple[NDArray[np.float64], ...]:
     centred = np.abs(np.arange(w) - (w - 1) / 2.0)[None, :]
     best = starts[np.arange(n), np.argmin(cost + 1e-3 * tol * centred, axis=1)]
 
-    def rates(j, ti):
+    def rates(j: NDArray[np.intp], ti: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         c = coef[j]                                                 # (k, 3, 3)
         dt = (ti - centre[j])[:, None]
         return c[:, 1, :] + 2.0 * c[:, 2, :] * dt, 2.0 * c[:, 2, :]

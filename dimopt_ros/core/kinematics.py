@@ -26,10 +26,10 @@ a knot's two rows (same instant) are two ordinary rows.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Optional
+from typing import Optional, Sequence, Union
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import ad
 from .errors import PathThroughAxisError, UnreachableError
@@ -38,6 +38,8 @@ from .trajectory import Path
 Floats = NDArray[np.float64]      # a per-row array of the path
 AXIS_TOLERANCE = 1e-9        # [m] closer than this to z0, theta1 is undefined
 MIN_MARGIN = 1e-9            # fraction of reach always kept from the singularities
+# why a design cannot follow the path: (kind, row, distance [m], limit [m])
+Violation = tuple[str, int, float, float]
 
 
 @dataclass(frozen=True)
@@ -49,27 +51,28 @@ class JointMotion:
     cos theta23, sin theta23, cos theta3, sin theta3, b3, b3') with theta23 = theta2 +
     theta3 and b3 = theta23' its rate."""
 
-    q: tuple
-    qd: tuple
-    qdd: tuple
-    planar: Optional[tuple] = None
+    q: tuple[ad.Batch, ad.Batch, ad.Batch]
+    qd: tuple[ad.Batch, ad.Batch, ad.Batch]
+    qdd: tuple[ad.Batch, ad.Batch, ad.Batch]
+    planar: Optional[tuple[ad.Batch, ...]] = None
 
 
 @dataclass(frozen=True)
 class PathGeometry:
     """Per-row quantities that do not depend on the design: r, theta1 and their rates
-    (cylindrical coordinates about z0), and z, z', z'' as contiguous arrays."""
+    (cylindrical coordinates about z0), and z, z', z'' as contiguous arrays (real, or
+    complex with zero derivatives from :func:`dual_geometry`)."""
 
-    r: Floats
-    rd: Floats
-    rdd: Floats
-    q1: Floats
-    q1d: Floats
-    q1dd: Floats
-    z: Floats
-    zd: Floats
-    zdd: Floats
-    r2: Floats
+    r: ad.Batch
+    rd: ad.Batch
+    rdd: ad.Batch
+    q1: ad.Batch
+    q1d: ad.Batch
+    q1dd: ad.Batch
+    z: ad.Batch
+    zd: ad.Batch
+    zdd: ad.Batch
+    r2: ad.Batch
 
 
 def path_geometry(path: Path) -> PathGeometry:
@@ -77,7 +80,8 @@ def path_geometry(path: Path) -> PathGeometry:
     sample is on the axis."""
     if 'geometry' not in path.cache:
         path.cache['geometry'] = _path_geometry(path)
-    return path.cache['geometry']
+    geo: PathGeometry = path.cache['geometry']
+    return geo
 
 
 def dual_geometry(path: Path) -> PathGeometry:
@@ -87,7 +91,8 @@ def dual_geometry(path: Path) -> PathGeometry:
         geo = path_geometry(path)
         path.cache['geometry_dual'] = PathGeometry(
             *(np.asarray(getattr(geo, f.name), dtype=complex) for f in fields(geo)))
-    return path.cache['geometry_dual']
+    dual: PathGeometry = path.cache['geometry_dual']
+    return dual
 
 
 def _path_geometry(path: Path) -> PathGeometry:
@@ -109,7 +114,8 @@ def _path_geometry(path: Path) -> PathGeometry:
     return PathGeometry(r, rd, rdd, np.arctan2(y, x), q1d, q1dd, z, zd, zdd, r * r)
 
 
-def reach_violations(path: Path, links: NDArray[np.float64], margin: float):
+def reach_violations(path: Path, links: NDArray[np.float64], margin: float
+                     ) -> tuple[NDArray[np.bool_], list[Optional[Violation]]]:
     """Check every sample against the reach limits for D designs ``links`` (D x 3).
 
     Returns ``(feasible (D,), first_violation)`` where ``first_violation[i]`` is None or
@@ -127,7 +133,7 @@ def reach_violations(path: Path, links: NDArray[np.float64], margin: float):
     over = dist > far
     under = dist < near
     feasible = ~(over.any(axis=1) | under.any(axis=1))
-    first = []
+    first: list[tuple[np.intp, Violation]] = []
     for i in np.flatnonzero(~feasible):
         k_over = np.flatnonzero(over[i])
         k_under = np.flatnonzero(under[i])
@@ -142,19 +148,20 @@ def reach_violations(path: Path, links: NDArray[np.float64], margin: float):
             kind = 'inside the inner reach limit' if dist[i, k] < fold else \
                 'too close to fully folded'
             first.append((i, (kind, k, float(dist[i, k]), float(near[i, 0]))))
-    details = [None] * links.shape[0]
+    details: list[Optional[Violation]] = [None] * links.shape[0]
     for i, info in first:
         details[i] = info
     return feasible, details
 
 
-def raise_unreachable(path: Path, detail) -> None:
+def raise_unreachable(path: Path, detail: Violation) -> None:
     """Raise the typed error for one ``reach_violations`` detail."""
     kind, k, distance, limit = detail
     raise UnreachableError(kind, k, float(path.times[k]), distance, limit)
 
 
-def inverse_kinematics(geo: PathGeometry, z, zd, zdd, a1, a2, a3, elbow: str) -> JointMotion:
+def inverse_kinematics(geo: PathGeometry, z: ad.Batch, zd: ad.Batch, zdd: ad.Batch,
+                       a1: ad.Batch, a2: ad.Batch, a3: ad.Batch, elbow: str) -> JointMotion:
     """Joint motion for the path (``geo`` and the z columns) and links ``a1, a2, a3``.
 
     Real link lengths give values; complex ones (:func:`dimopt_ros.core.ad.seed`, with
@@ -191,7 +198,8 @@ def inverse_kinematics(geo: PathGeometry, z, zd, zdd, a1, a2, a3, elbow: str) ->
                        (c2, s2, c23, s23, c3, s3, b3, B3))
 
 
-def forward_kinematics(q: NDArray[np.float64], links) -> NDArray[np.float64]:
+def forward_kinematics(q: NDArray[np.float64],
+                       links: Union[Sequence[float], NDArray[np.float64]]) -> NDArray[np.float64]:
     """End-point positions [m] (..., 3) for joint angles ``q`` (..., 3) and links a1..a3."""
     a1, a2, a3 = links
     q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
@@ -200,7 +208,8 @@ def forward_kinematics(q: NDArray[np.float64], links) -> NDArray[np.float64]:
                      a1 + a2 * np.sin(q2) + a3 * np.sin(q2 + q3)], axis=-1)
 
 
-def joint_positions(links, q) -> NDArray[np.float64]:
+def joint_positions(links: Union[Sequence[float], NDArray[np.float64]],
+                    q: ArrayLike) -> NDArray[np.float64]:
     """[m] base, joint 2, joint 3 (the elbow) and the tool point (..., 4, 3) of the arm at
     joint angles ``q`` (..., 3), in the base frame."""
     a1, a2, a3 = (float(v) for v in links)

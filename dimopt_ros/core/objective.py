@@ -37,8 +37,12 @@ def trapezoid_weights(t: NDArray[np.float64]) -> NDArray[np.float64]:
     return w
 
 
-def objective(name: str, t, tau, qd, dtau=None, dqd=None):
-    """``(values (D,), gradients (D, 3) or None)`` of objective ``name``."""
+def objective(name: str, t: NDArray[np.float64], tau: NDArray[np.float64],
+              qd: Optional[NDArray[np.float64]], dtau: Optional[NDArray[np.float64]] = None,
+              dqd: Optional[NDArray[np.float64]] = None
+              ) -> tuple[NDArray[np.float64], Optional[NDArray[np.float64]]]:
+    """``(values (D,), gradients (D, 3) or None)`` of objective ``name`` (``qd`` may be None
+    but for ``energy``)."""
     w = trapezoid_weights(t)
     grad: Optional[NDArray[np.float64]] = None
     if name in ('effort', 'rms'):
@@ -61,6 +65,7 @@ def objective(name: str, t, tau, qd, dtau=None, dqd=None):
             grad = sign[:, None] * d
         return val, grad
     if name == 'energy':
+        assert qd is not None, 'energy needs the joint rates qd'
         power = tau * qd
         val = np.einsum('n,dni->d', w, np.abs(power))
         if dtau is not None and dqd is not None:

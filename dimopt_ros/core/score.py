@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Optional, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidParameterError
 from .evaluate import Evaluation, Material, check_links, evaluate
@@ -79,7 +79,7 @@ class PathScores:
     gradient: Optional[NDArray[np.float64]]
     peak: NDArray[np.float64]
     feasible: NDArray[np.bool_]
-    reasons: tuple
+    reasons: tuple[str, ...]
     tau: Optional[NDArray[np.float64]] = None
     dtau: Optional[NDArray[np.float64]] = None
     chunks: int = 1
@@ -112,7 +112,7 @@ def _rows(path: Path, a: int, b: int) -> Path:
     """Rows a .. b - 1 of ``path`` as a path of their own (cached: the chunks of a path
     are the same every round, and so is their geometry)."""
     key = ('rows', a, b)
-    sub = path.cache.get(key)
+    sub: Optional[Path] = path.cache.get(key)
     if sub is None:
         sub = replace(path, spec=None, times=path.times[a:b], positions=path.positions[a:b],
                       velocities=path.velocities[a:b], accelerations=path.accelerations[a:b],
@@ -137,7 +137,7 @@ def chunk_plan(designs: int, rows: int, gradient: bool,
 _SAMPLE = re.compile(r'at sample (\d+)')
 
 
-def _check(objective_name: str, memory) -> None:
+def _check(objective_name: str, memory: object) -> None:
     if objective_name not in OBJECTIVES:
         raise InvalidParameterError('objective', objective_name,
                                     f'must be one of {", ".join(OBJECTIVES)}')
@@ -147,8 +147,9 @@ def _check(objective_name: str, memory) -> None:
         raise InvalidParameterError('memory', memory, 'must be a number of bytes > 0')
 
 
-def _chunked(path: Path, links, material: Material, objective_name: str, gradient: bool,
-             jacobians: bool, memory: float, backend: str, keep: bool):
+def _chunked(path: Path, links: ArrayLike, material: Material, objective_name: str,
+             gradient: bool, jacobians: bool, memory: float, backend: str, keep: bool
+             ) -> tuple[Optional[Evaluation], PathScores]:
     """The chunk loop of :func:`score_path` and :func:`evaluate_rows`: the scores and,
     with ``keep``, the per-row arrays of an Evaluation (jacobians only with
     ``jacobians``)."""
@@ -156,6 +157,7 @@ def _chunked(path: Path, links, material: Material, objective_name: str, gradien
     links = check_links(links)
     D, R = links.shape[0], path.samples
     want = gradient and backend == 'numpy'
+    ev: Optional[Evaluation]
     dc, rc = chunk_plan(D, R, want, memory)
     if dc >= D and rc >= R:
         ev = evaluate(path, links, material, gradient=want, backend=backend)
@@ -171,7 +173,7 @@ def _chunked(path: Path, links, material: Material, objective_name: str, gradien
     peak = np.zeros((D, 3))
     feasible = np.ones(D, dtype=bool)
     reasons = [''] * D
-    rows = {}
+    rows: dict[str, NDArray[np.float64]] = {}
     if keep:
         rows = {k: np.empty((D, R, 3)) for k in ('q', 'qd', 'qdd', 'tau')}
     if jacobians:
@@ -195,10 +197,12 @@ def _chunked(path: Path, links, material: Material, objective_name: str, gradien
                 better = v > vals[d0:d1]
                 vals[d0:d1] = np.where(better, v, vals[d0:d1])
                 if want:
+                    assert grads is not None and g is not None
                     grads[d0:d1] = np.where(better[:, None], g, grads[d0:d1])
             else:
                 vals[d0:d1] += v
                 if want:
+                    assert grads is not None and g is not None
                     grads[d0:d1] += g
             peak[d0:d1] = np.maximum(peak[d0:d1], np.max(np.abs(ev.tau), axis=1))
             for k in np.flatnonzero(~ev.feasible):
@@ -213,11 +217,12 @@ def _chunked(path: Path, links, material: Material, objective_name: str, gradien
         scale = 1.0 / (3.0 * (path.times[-1] - path.times[0]))
         vals = np.sqrt(vals * scale)
         if want:
+            assert grads is not None
             grads = grads * (scale / (2.0 * np.maximum(vals, 1e-300)))[:, None]
     feasible &= np.isfinite(vals)
     vals = np.where(feasible, vals, np.inf)
     peak = np.where(feasible[:, None], peak, np.inf)
-    if want:
+    if grads is not None:
         grads = np.where(feasible[:, None], grads, 0.0)
     for arr in rows.values():
         arr[~feasible] = 0.0
@@ -230,7 +235,7 @@ def _chunked(path: Path, links, material: Material, objective_name: str, gradien
     return ev, scores
 
 
-def score_path(path: Path, links, material: Material = Material(),
+def score_path(path: Path, links: ArrayLike, material: Material = Material(),
                objective_name: str = 'effort', gradient: bool = False,
                jacobians: bool = False, memory: float = DEFAULT_MEMORY,
                backend: str = 'numpy') -> PathScores:
@@ -244,15 +249,17 @@ def score_path(path: Path, links, material: Material = Material(),
                     backend, False)[1]
 
 
-def evaluate_rows(path: Path, links, material: Material = Material(),
+def evaluate_rows(path: Path, links: ArrayLike, material: Material = Material(),
                   objective_name: str = 'effort', gradient: bool = False,
                   jacobians: bool = False, memory: float = DEFAULT_MEMORY,
                   backend: str = 'numpy') -> tuple[Evaluation, PathScores]:
     """The whole :class:`Evaluation` (q, qd, qdd, tau of every row; ``dqd``/``dtau`` only
     with ``jacobians`` and ``gradient``) and the scores, evaluated in chunks like
     :func:`score_path` (what a dynamics node answers a batch with)."""
-    return _chunked(path, links, material, objective_name, gradient, jacobians, memory,
-                    backend, True)
+    ev, scores = _chunked(path, links, material, objective_name, gradient, jacobians, memory,
+                          backend, True)
+    assert ev is not None                   # kept
+    return ev, scores
 
 
 class InProcessEvaluator:
@@ -273,7 +280,7 @@ class InProcessEvaluator:
         self.backend = backend
         self.chunks = 0
 
-    def __call__(self, links, request: Request) -> list[PathScores]:
+    def __call__(self, links: ArrayLike, request: Request) -> list[PathScores]:
         out = []
         for path in self.paths:
             s = score_path(path, links, self.material, request.objective,

@@ -52,10 +52,11 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import asdict, dataclass, field
-from typing import Callable, Optional
+from typing import Any, Callable, Iterable, Iterator, Optional, Protocol, Sequence, Union, \
+    cast
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
 
 from .errors import DimoptError, InfeasibleError, InvalidParameterError
@@ -69,7 +70,10 @@ from .task import Task, TaskPath
 from .trajectory import Path, PathSpec
 
 METHODS = ('global', 'slsqp', 'dfp')
-Evaluator = Callable[[NDArray[np.float64], Request], list]
+Evaluator = Callable[[NDArray[np.float64], Request], list[PathScores]]
+Floats = NDArray[np.float64]
+# what a local search returns: (free lengths x, objective, converged, message)
+LocalResult = tuple[Floats, float, Union[bool, np.bool_], str]
 
 FAR_CLEARANCE = 1e-8          # fraction of reach kept from the stretch limit, at least
 MIN_CLEARANCE = 1e-6          # ... and from the fold limit (see the module's docstring)
@@ -96,15 +100,15 @@ class SearchSettings:
     a1: float = setting(1.0, 'length of link 1 (fixed unless optimize_a1)', unit='m',
                         lo=0.0, lo_open=True, hi=100.0)
     optimize_a1: bool = setting(False, 'optimise a1 too (slsqp and dfp only)')
-    a1_bounds: tuple = setting((0.1, 3.0), 'bounds of a1 when optimised', unit='m',
-                               lo=0.0, lo_open=True, hi=100.0)
+    a1_bounds: tuple[float, ...] = setting((0.1, 3.0), 'bounds of a1 when optimised',
+                                           unit='m', lo=0.0, lo_open=True, hi=100.0)
     min_length: float = setting(0.01, 'lower bound of a2 and a3', unit='m', lo=0.0,
                                 lo_open=True, hi=10.0)
     max_reach_factor: float = setting(3.0, 'a2 + a3 at most this times the farthest '
                                       'distance', lo=1.0, lo_open=True, hi=100.0)
-    initial: Optional[tuple] = setting(None, 'start design of slsqp and dfp: (a2, a3), or '
-                                       '(a1, a2, a3) with optimize_a1', unit='m', lo=0.0,
-                                       lo_open=True, optional=True, kind=tuple)
+    initial: Optional[tuple[float, ...]] = setting(
+        None, 'start design of slsqp and dfp: (a2, a3), or (a1, a2, a3) with optimize_a1',
+        unit='m', lo=0.0, lo_open=True, optional=True, kind=tuple)
     seed: int = setting(0, 'seed of the search (recorded; every method is deterministic)',
                         lo=0, hi=2 ** 63 - 1)
     max_iterations: int = setting(300, 'iterations of a local search', lo=1, hi=100_000)
@@ -149,7 +153,8 @@ class PathResult:
     objective: float
     weight: float
     peak_torque: tuple[float, float, float]     # [N m], max |tau_i| over the path
-    torque_margin: Optional[tuple] = None       # limit - peak per joint [N m] (inf: none)
+    # limit - peak per joint [N m] (inf: none)
+    torque_margin: Optional[tuple[float, ...]] = None
 
 
 @dataclass(frozen=True)
@@ -171,38 +176,46 @@ class SearchResult:
     margin: float
     clearance: float                 # the fold clearance kept (see the module)
     seed: int
-    settings: dict
-    paths: tuple = ()                # PathResult per path
-    torque_limits: Optional[tuple] = None
-    torque_margin: Optional[tuple] = None   # limit - peak over the paths, per joint [N m]
+    settings: dict[str, Any]
+    paths: tuple[PathResult, ...] = ()    # PathResult per path
+    torque_limits: Optional[tuple[float, ...]] = None
+    # limit - peak over the paths, per joint [N m]
+    torque_margin: Optional[tuple[float, ...]] = None
     gradient: str = 'exact'          # or 'finite differences'
-    history: tuple = field(default=(), repr=False)
+    history: tuple[Record, ...] = field(default=(), repr=False)
 
-    def to_json(self, with_history: bool = True) -> dict:
-        out = {'links': list(self.links), 'ratio': self.ratio, 'objective': self.objective,
-               'objective_name': self.objective_name, 'evaluations': self.evaluations,
-               'rounds': self.rounds, 'converged': self.converged,
-               'gradient_norm': self.gradient_norm, 'gradient': self.gradient,
-               'message': self.message, 'method': self.method,
-               'far_distance': self.far_distance, 'near_distance': self.near_distance,
-               'margin': self.margin, 'clearance': self.clearance, 'seed': self.seed,
-               'settings': self.settings, 'paths': []}
+    def to_json(self, with_history: bool = True) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            'links': list(self.links), 'ratio': self.ratio, 'objective': self.objective,
+            'objective_name': self.objective_name, 'evaluations': self.evaluations,
+            'rounds': self.rounds, 'converged': self.converged,
+            'gradient_norm': self.gradient_norm, 'gradient': self.gradient,
+            'message': self.message, 'method': self.method,
+            'far_distance': self.far_distance, 'near_distance': self.near_distance,
+            'margin': self.margin, 'clearance': self.clearance, 'seed': self.seed,
+            'settings': self.settings, 'paths': []}
         for p in self.paths:
-            row = {'objective': p.objective, 'weight': p.weight,
-                   'peak_torque': list(p.peak_torque)}
+            row: dict[str, Any] = {'objective': p.objective, 'weight': p.weight,
+                                   'peak_torque': list(p.peak_torque)}
             if p.torque_margin is not None:
                 row['torque_margin'] = _finite(p.torque_margin)
             out['paths'].append(row)
         if self.torque_limits is not None:      # a joint without a limit: null
             out['torque_limits'] = _finite(self.torque_limits)
+            assert self.torque_margin is not None   # set with the limits
             out['torque_margin'] = _finite(self.torque_margin)
         if with_history:
             out['history'] = [asdict(r) for r in self.history]
         return out
 
 
-def _finite(values) -> list:
+def _finite(values: Iterable[float]) -> list[Optional[float]]:
     return [float(v) if math.isfinite(v) else None for v in values]
+
+
+def _triple(values: Iterable[Any]) -> tuple[float, float, float]:
+    """Three values (a design's lengths, a joint triple) as a tuple of floats."""
+    return cast('tuple[float, float, float]', tuple(map(float, values)))
 
 
 def segment_distances(path: Path, a1: float) -> tuple[float, float, float, float]:
@@ -230,7 +243,7 @@ def segment_distances(path: Path, a1: float) -> tuple[float, float, float, float
     return d_far, d_near, dfar, dnear
 
 
-def task_distances(paths, a1: float) -> tuple[float, float, float, float]:
+def task_distances(paths: Sequence[Path], a1: float) -> tuple[float, float, float, float]:
     """:func:`segment_distances` over every path: the farthest far distance and the
     nearest near one (with their derivatives with respect to a1)."""
     ds = [segment_distances(p, a1) for p in paths]
@@ -252,10 +265,10 @@ class Batch:
     cons: Optional[NDArray[np.float64]] = None    # (D, m) torque constraints (>= 0)
     cjac: Optional[NDArray[np.float64]] = None    # (D, m, nvar)
 
-    def __iter__(self):                   # values, gradients, feasible = batch
+    def __iter__(self) -> Iterator[Any]:  # values, gradients, feasible = batch
         return iter((self.values, self.gradients, self.feasible))
 
-    def take(self, idx) -> 'Batch':
+    def take(self, idx: Any) -> 'Batch':
         return Batch(self.values[idx], None if self.gradients is None else
                      self.gradients[idx], self.feasible[idx], self.excess[idx],
                      self.path_values[:, idx], self.path_peaks[:, idx],
@@ -279,25 +292,36 @@ class Point:
     gx: Optional[NDArray[np.float64]] = None     # gradient w.r.t. the free lengths
 
 
+class Space(Protocol):
+    """Coordinates z of the free variables a local search works in: the lengths
+    themselves (:class:`_XSpace`) or a :class:`Box`."""
+
+    def to_x(self, Z: ArrayLike) -> Floats: ...
+
+    def jac(self, Z: ArrayLike) -> Floats: ...
+
+    def fd_steps(self, Z: ArrayLike) -> Floats: ...
+
+
 class _XSpace:
     """The identity map of the free variables (slsqp and dfp work on the lengths)."""
 
     def __init__(self, problem: 'Problem') -> None:
         self.problem = problem
 
-    def to_x(self, Z):
+    def to_x(self, Z: ArrayLike) -> Floats:
         return np.atleast_2d(np.asarray(Z, dtype=float))
 
-    def jac(self, Z):
+    def jac(self, Z: ArrayLike) -> Floats:
         Z = np.atleast_2d(Z)
         return np.broadcast_to(np.eye(Z.shape[1]), (Z.shape[0], Z.shape[1], Z.shape[1]))
 
-    def fd_steps(self, Z):
+    def fd_steps(self, Z: ArrayLike) -> Floats:
         """Forward steps per design and variable: away from a bound or a reach limit."""
         Z = np.atleast_2d(Z)
         h = FD_STEP_X * np.maximum(1.0, np.abs(Z))
         hi = np.array([b[1] for b in self.problem.bounds()])
-        out = h.copy()
+        out: Floats = h.copy()
         for d in range(Z.shape[0]):
             for i in range(Z.shape[1]):
                 z = Z[d].copy()
@@ -323,21 +347,22 @@ class Box:
             raise InfeasibleError('the feasible region of the links is too thin to search '
                                   f'(a2 + a3 from {self.s_min:.9g} to {self.s_max:.9g} m)')
 
-    def to_x(self, Z):
+    def to_x(self, Z: ArrayLike) -> Floats:
         Y = np.atleast_2d(Z) * BOX_STEP
         s = self.s_min * (1.0 + np.exp(Y[:, 0]))
         d = np.tanh(Y[:, 1]) * (self.dn - self.m * s)
         return np.column_stack([0.5 * (s + d), 0.5 * (s - d)])
 
-    def to_z(self, X):
+    def to_z(self, X: ArrayLike) -> Floats:
         X = np.atleast_2d(X)
         s = X[:, 0] + X[:, 1]
         e = np.maximum(s / self.s_min - 1.0, E_MIN)
         t = np.clip((X[:, 0] - X[:, 1]) / (self.dn - self.m * s), -math.tanh(W_MAX),
                     math.tanh(W_MAX))
-        return np.column_stack([np.log(e), np.arctanh(t)]) / BOX_STEP
+        z: Floats = np.column_stack([np.log(e), np.arctanh(t)]) / BOX_STEP
+        return z
 
-    def jac(self, Z):
+    def jac(self, Z: ArrayLike) -> Floats:
         """dx / dz (D, 2, 2)."""
         Y = np.atleast_2d(Z) * BOX_STEP
         e = np.exp(Y[:, 0])
@@ -352,12 +377,12 @@ class Box:
         J[:, 1, 0], J[:, 1, 1] = 0.5 * (ds - dd0), -0.5 * dd1
         return J
 
-    def fd_steps(self, Z):
+    def fd_steps(self, Z: ArrayLike) -> Floats:
         Z = np.atleast_2d(Z)
         return np.where(Z + FD_STEP_Z > self.hi, -FD_STEP_Z, FD_STEP_Z)
 
 
-def _clearance(paths, d_near: float) -> float:
+def _clearance(paths: Sequence[Path], d_near: float) -> float:
     """The fold clearance: (longest step between samples / d_near)^2, clipped."""
     ds = max(float(np.max(np.linalg.norm(np.diff(p.positions, axis=0), axis=1)))
              for p in paths)
@@ -377,9 +402,10 @@ class Problem:
     is accepted too.
     """
 
-    def __init__(self, task, material: Material = Material(),
+    def __init__(self, task: Union[Task, TaskPath, PathSpec, Path],
+                 material: Material = Material(),
                  settings: SearchSettings = SearchSettings(),
-                 evaluator: Optional[Callable] = None,
+                 evaluator: Optional[Callable[..., Any]] = None,
                  observer: Optional[Callable[['Problem'], None]] = None) -> None:
         if not isinstance(material, Material):
             raise InvalidParameterError('material', type(material).__name__,
@@ -398,8 +424,8 @@ class Problem:
                        else np.asarray(self.task.torque_limits, dtype=float))
         self.material = material
         self.settings = settings
-        self.evaluator = evaluator or InProcessEvaluator(self.paths, material,
-                                                         settings.memory_mb * 1e6)
+        self.evaluator: Callable[..., Any] = evaluator or InProcessEvaluator(
+            self.paths, material, settings.memory_mb * 1e6)
         self.observer = observer
         self.history: list[Record] = []
         self.evaluations = 0
@@ -412,9 +438,11 @@ class Problem:
         self.margin = max(settings.margin, FAR_CLEARANCE, MIN_MARGIN)
         self.margin_near = max(settings.margin, self.clearance)
         self._scale: Optional[float] = None
-        self._last: Optional[tuple] = None     # (x, value, gradient) of the last design
+        # (x, value, gradient) of the last design
+        self._last: Optional[tuple[Floats, float, Floats]] = None
         self._best: Optional[Record] = None
-        self._memo: dict = {}                  # links bytes -> (path values, peaks)
+        # links bytes -> (path values, peaks)
+        self._memo: dict[bytes, tuple[Floats, Floats]] = {}
         self._xspace = _XSpace(self)
         self._lock = threading.Lock()
 
@@ -423,13 +451,13 @@ class Problem:
         return self.batches
 
     # -- geometry -------------------------------------------------------------------
-    def links(self, x) -> NDArray[np.float64]:
+    def links(self, x: ArrayLike) -> NDArray[np.float64]:
         x = np.atleast_2d(np.asarray(x, dtype=float))
         if self.nvar == 3:
             return x.copy()
         return np.column_stack([np.full(x.shape[0], self.settings.a1), x])
 
-    def constraints(self, x) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def constraints(self, x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``g (3,) >= 0`` and its jacobian (3, nvar), in units of d_far."""
         x = np.asarray(x, dtype=float)
         a1, a2, a3 = self.links(x)[0]
@@ -446,12 +474,12 @@ class Problem:
             jac = jac[:, 1:]
         return g / self.d_far, jac / self.d_far
 
-    def bounds(self) -> list[tuple[float, float]]:
+    def bounds(self) -> list[tuple[float, ...]]:
         hi = self.settings.max_reach_factor * self.d_far
         b = [(self.settings.min_length, hi)] * 2
         return ([tuple(self.settings.a1_bounds)] if self.nvar == 3 else []) + b
 
-    def feasible_region(self):
+    def feasible_region(self) -> tuple[float, float]:
         """``(s_min, s_max)`` of a2 + a3 such that a design with a2 = a3 is feasible."""
         s_min = self.d_far / (1 - self.margin)
         s_max = min(self.settings.max_reach_factor * self.d_far,
@@ -463,7 +491,7 @@ class Problem:
                 f'{self.d_near:.6g} m (the path passes too close to joint 2)')
         return s_min, s_max
 
-    def from_unit(self, s_frac, t) -> NDArray[np.float64]:
+    def from_unit(self, s_frac: ArrayLike, t: ArrayLike) -> NDArray[np.float64]:
         """Designs (a2, a3) from unit coordinates: s_frac in [0, 1] along a2 + a3,
         t in (-1, 1) across |a2 - a3| (both arrays)."""
         s_min, s_max = self.feasible_region()
@@ -478,7 +506,7 @@ class Problem:
         return np.concatenate([[self.settings.a1], x]) if self.nvar == 3 else x
 
     # -- evaluation -----------------------------------------------------------------
-    def _ask(self, links, gradient: bool, jacobians: bool) -> list:
+    def _ask(self, links: Floats, gradient: bool, jacobians: bool) -> list[PathScores]:
         request = Request(gradient, jacobians, self.settings.objective)
         out = self.evaluator(links, request)
         if isinstance(out, Evaluation):     # an evaluator of the former protocol
@@ -493,7 +521,8 @@ class Problem:
                 raise DimoptError('the evaluator answered scores of the wrong size')
         return list(out)
 
-    def evaluate(self, X, gradient: bool, stage: str, jacobians: bool = False) -> Batch:
+    def evaluate(self, X: ArrayLike, gradient: bool, stage: str,
+                 jacobians: bool = False) -> Batch:
         """Evaluate designs X (D x nvar) in one round: the task's objective, gradients
         (if asked and the evaluator gives them), feasibility, torque excess."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
@@ -527,7 +556,7 @@ class Problem:
             for i in range(D):
                 ok = bool(feasible[i])
                 within = bool(ok and excess[i] <= LIMIT_TOLERANCE)
-                rec = Record(tuple(map(float, links[i])), float(values[i]) if ok else None,
+                rec = Record(_triple(links[i]), float(values[i]) if ok else None,
                              within, stage)
                 self.history.append(rec)
                 if ok:
@@ -543,7 +572,8 @@ class Problem:
             raise BudgetExhausted(f'the budget of {budget} evaluations is spent')
         return batch
 
-    def _combine(self, scores, gradient: bool):
+    def _combine(self, scores: Sequence[PathScores], gradient: bool
+                 ) -> tuple[Floats, Optional[Floats], NDArray[np.bool_], Floats, Floats]:
         """The task's objective (D,) from the paths' scores (sum_k w_k f_k; peak: the
         largest), its gradient (D, 3) (None unless every path has one), feasibility, the
         paths' values (P, D) and peaks (P, D, 3)."""
@@ -553,52 +583,56 @@ class Problem:
         feasible = np.all([s.feasible for s in scores], axis=0) & \
             np.all(np.isfinite(path_values), axis=0)
         have = gradient and all(s.gradient is not None for s in scores)
-        grads = None
+        grads: Optional[Floats] = None
         if self.settings.objective == 'peak':
             k = np.argmax(np.where(np.isfinite(path_values), path_values, np.inf), axis=0)
             values = path_values[k, np.arange(D)]
             if have:
-                grads = np.stack([s.gradient for s in scores])[k, np.arange(D)]
+                grads = np.stack([cast(Floats, s.gradient) for s in scores])[k, np.arange(D)]
         else:
             values = np.einsum('p,pd->d', self.weights, np.where(feasible, path_values, 0.0))
             if have:
                 grads = np.einsum('p,pdj->dj', self.weights,
-                                  np.stack([s.gradient for s in scores]))
+                                  np.stack([cast(Floats, s.gradient) for s in scores]))
         values = np.where(feasible, values, np.inf)
         if grads is not None:
             grads = np.where(feasible[:, None], grads, 0.0)
         return values, grads, feasible, path_values, path_peaks
 
-    def objective_at(self, links) -> float:
+    def objective_at(self, links: ArrayLike) -> float:
         """The task's objective at one design (a1, a2, a3) [m] through the evaluator,
         neither counted nor kept in the history (inf if it cannot follow a path)."""
         links = check_links(links)[:1]
         return float(self._combine(self._ask(links, False, False), False)[0][0])
 
-    def _torque_constraints(self, scores, feasible, have):
+    def _torque_constraints(self, scores: Sequence[PathScores], feasible: NDArray[np.bool_],
+                            have: bool) -> tuple[Floats, Optional[Floats]]:
         """c = 1 - LIMIT_TOLERANCE -+ tau / tau_max >= 0 for every row, joint and path
         (D, m), and with gradients their jacobians (D, m, nvar)."""
         cols = slice(1, 3) if self.nvar == 2 else slice(0, 3)
-        parts, jparts = [], []
+        limits = self.limits
+        assert limits is not None               # asked for only with torque limits
+        parts: list[Floats] = []
+        jparts: list[Floats] = []
         for s in scores:
             if s.tau is None:
                 raise DimoptError('the evaluator answered without the per-row torques '
                                   'that the torque limits need (Request.jacobians)')
-            r = s.tau / self.limits                              # (D, R, 3)
+            r = s.tau / limits                                   # (D, R, 3)
             parts += [(1 - LIMIT_TOLERANCE) - r, (1 - LIMIT_TOLERANCE) + r]
             if have and s.dtau is not None:
-                dr = s.dtau[..., cols] / self.limits[:, None]    # (D, R, 3, nvar)
+                dr = s.dtau[..., cols] / limits[:, None]         # (D, R, 3, nvar)
                 jparts += [-dr, dr]
         D = feasible.shape[0]
         cons = np.concatenate([p.reshape(D, -1) for p in parts], axis=1)
         cons[~feasible] = -1.0
-        cjac = None
+        cjac: Optional[Floats] = None
         if jparts and len(jparts) == len(parts):
             cjac = np.concatenate([p.reshape(D, -1, p.shape[-1]) for p in jparts], axis=1)
         return cons, cjac
 
-    def points(self, Z, gradient: bool, stage: str, jacobians: bool = False,
-               space=None) -> list[Point]:
+    def points(self, Z: ArrayLike, gradient: bool, stage: str, jacobians: bool = False,
+               space: Optional[Space] = None) -> list[Point]:
         """Designs Z (in the coordinates of ``space``: a :class:`Box`, or the free lengths
         by default) as :class:`Point`: values and, if asked, gradients with respect to Z
         — exact when the evaluator gives them, forward differences otherwise (the design
@@ -628,7 +662,7 @@ class Problem:
             b = self.evaluate(X, False, stage, jacobians)
             return self._as_points(Z, X, b, None, b.cons, None)
         g = np.zeros((D, n))
-        cj = None if not jac_t else np.zeros(base.cons.shape + (n,))
+        cj = None if not jac_t else np.zeros(cast(Floats, base.cons).shape + (n,))
         okn = np.ones(D, dtype=bool)
         for i in range(n):
             nbi = nb.take(slice(i * D, (i + 1) * D))
@@ -636,6 +670,7 @@ class Problem:
             with np.errstate(invalid='ignore'):
                 g[:, i] = (nbi.values - base.values) / steps[:, i]
             if cj is not None:
+                assert nbi.cons is not None and base.cons is not None   # as cj
                 cj[:, :, i] = (nbi.cons - base.cons) / steps[:, i:i + 1]
         feasible = base.feasible & okn
         g[~feasible] = 0.0
@@ -645,7 +680,9 @@ class Problem:
                                g if space is self._xspace else None)
 
     @staticmethod
-    def _as_points(Z, X, b: Batch, g, cons, cjac, gx=None) -> list[Point]:
+    def _as_points(Z: Floats, X: Floats, b: Batch, g: Optional[Floats],
+                   cons: Optional[Floats], cjac: Optional[Floats],
+                   gx: Optional[Floats] = None) -> list[Point]:
         return [Point(Z[i].copy(), X[i].copy(), float(b.values[i]),
                       None if g is None else g[i].copy(), bool(b.feasible[i]),
                       float(b.excess[i]), None if cons is None else cons[i],
@@ -656,25 +693,27 @@ class Problem:
         """The best feasible design evaluated so far (the first of equals)."""
         return self._best
 
-    def value_and_grad(self, x, stage: str):
+    def value_and_grad(self, x: ArrayLike, stage: str) -> tuple[float, Floats]:
         """Objective and gradient at one design; the last one is remembered, so asking
         again for the same design (a method's first or last point) costs nothing."""
         x = np.array(x, dtype=float)
         if self._last is not None and np.array_equal(self._last[0], x):
             return self._last[1], self._last[2].copy()
         p = self.points(x[None, :], True, stage)[0]
+        assert p.grad is not None           # asked for: exact or finite differences
         self.remember(x, p.value, p.grad)
         return p.value, p.grad.copy()
 
-    def remember(self, x, value: float, grad) -> None:
+    def remember(self, x: ArrayLike, value: float, grad: ArrayLike) -> None:
         """Make (x, value, grad) the last design :meth:`value_and_grad` knows."""
         self._last = (np.array(x, dtype=float), float(value), np.array(grad, dtype=float))
 
-    def scale(self, x) -> float:
+    def scale(self, x: ArrayLike) -> float:
         """A fixed objective scale (its value at the first start) so that tolerances are
         relative."""
         if self._scale is None:
             self.set_scale(self.value_and_grad(x, 'scale')[0])
+        assert self._scale is not None
         return self._scale
 
     def set_scale(self, value: float) -> float:
@@ -685,7 +724,8 @@ class Problem:
 
 
 # -- local methods ----------------------------------------------------------------------
-def _screen(cons: Optional[NDArray[np.float64]], keep_below: float = 0.75):
+def _screen(cons: Optional[NDArray[np.float64]], keep_below: float = 0.75
+            ) -> Optional[NDArray[np.intp]]:
     """Indices of the torque constraints a local search carries: those within 75 % of
     their limit at its start (all with ``keep_below`` >= 2)."""
     if cons is None:
@@ -693,8 +733,10 @@ def _screen(cons: Optional[NDArray[np.float64]], keep_below: float = 0.75):
     return np.flatnonzero(cons < keep_below)
 
 
-def slsqp(problem: Problem, x0, stage: str = 'slsqp', point: Optional[Callable] = None,
-          ftol: float = 1e-14, rows=None, space: Optional[Box] = None):
+def slsqp(problem: Problem, x0: ArrayLike, stage: str = 'slsqp',
+          point: Optional[Callable[[Floats], Point]] = None, ftol: float = 1e-14,
+          rows: Optional[NDArray[np.intp]] = None, space: Optional[Box] = None
+          ) -> LocalResult:
     """SLSQP with the gradient, the reach constraints and, with torque limits, the
     per-row torque constraints; returns (x, f, ok, msg) with x the free lengths.
     ``point(z) -> Point`` defaults to the problem's (one design at a time); ``rows``: the
@@ -703,13 +745,14 @@ def slsqp(problem: Problem, x0, stage: str = 'slsqp', point: Optional[Callable] 
     (``x0`` in them too; the box is the reach constraints)."""
     limits = problem.limits is not None
     x0 = np.asarray(x0, dtype=float)
-    memo: list = [None]
+    memo: list[Optional[Point]] = [None]
 
-    def at(z) -> Point:
+    def at(z: ArrayLike) -> Point:
         z = np.asarray(z, dtype=float)
         if memo[0] is None or not np.array_equal(memo[0].z, z):
             memo[0] = (point(z) if point is not None else
                        problem.points(z[None, :], True, stage, limits, space)[0])
+            assert memo[0] is not None
             if memo[0].ok and memo[0].gx is not None:
                 problem.remember(memo[0].x, memo[0].value, memo[0].gx)
         return memo[0]
@@ -718,23 +761,26 @@ def slsqp(problem: Problem, x0, stage: str = 'slsqp', point: Optional[Callable] 
     f0 = problem.set_scale(p0.value) if problem._scale is None else problem._scale
     big = 1e6
 
-    def fun(x):
+    def fun(x: Floats) -> tuple[float, Floats]:
         p = at(x)
         if not p.ok or not math.isfinite(p.value):
             return big, np.zeros_like(x)
+        assert p.grad is not None           # points with gradients
         return p.value / f0, p.grad / f0
 
     cons = [] if space is not None else [
         {'type': 'ineq', 'fun': lambda x: problem.constraints(x)[0],
          'jac': lambda x: problem.constraints(x)[1]}]
     if limits:
-        keep = _screen(p0.cons) if rows is None else rows
+        screened = _screen(p0.cons) if rows is None else rows
+        assert screened is not None         # the start has its torque constraints
+        keep = screened
 
-        def tfun(x):
+        def tfun(x: Floats) -> Floats:
             p = at(x)
             return p.cons[keep] if p.cons is not None else -np.ones(keep.size)
 
-        def tjac(x):
+        def tjac(x: Floats) -> Floats:
             p = at(x)
             if p.cjac is None:
                 return np.zeros((keep.size, x.size))
@@ -752,7 +798,7 @@ def slsqp(problem: Problem, x0, stage: str = 'slsqp', point: Optional[Callable] 
     return p.x, (p.value if p.ok else math.inf), bool(res.success), str(res.message)
 
 
-def dfp(problem: Problem, x0, stage: str = 'dfp'):
+def dfp(problem: Problem, x0: ArrayLike, stage: str = 'dfp') -> LocalResult:
     """Davidon-Fletcher-Powell on a mixed interior-exterior penalty (SUMT), as the paper.
 
     phi(x; r) = f(x)/f0 + r sum 1/g_j(x) + (1/r) [sum min(0, x - lo)^2
@@ -768,9 +814,9 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
         raise InfeasibleError(f'dfp start {list(x)} violates the reach constraints')
     f0 = problem.scale(x) if not limits else None
     r = 1e-2 * float(np.min(g0))
-    memo: dict = {}
+    memo: dict[bytes, Point] = {}
 
-    def at(x) -> Point:
+    def at(x: Floats) -> Point:
         key = x.tobytes()
         if key not in memo:
             memo.clear()
@@ -780,7 +826,7 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
     if f0 is None:
         f0 = problem.set_scale(at(x).value) if problem._scale is None else problem._scale
 
-    def phi(x, r):
+    def phi(x: Floats, r: float) -> tuple[float, Optional[Floats]]:
         g, jac = problem.constraints(x)
         if np.any(g <= 0) or np.any(x <= 0):
             return math.inf, None
@@ -788,6 +834,7 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
         if not p.ok or not math.isfinite(p.value):
             return math.inf, None
         low = np.minimum(0.0, x - lo)
+        assert p.grad is not None           # points with gradients
         val = p.value / f0 + r * np.sum(1.0 / g) + np.sum(low ** 2) / r
         dval = p.grad / f0 - r * (jac.T @ (1.0 / g ** 2)) + 2.0 * low / r
         if limits and p.cons is not None:
@@ -797,11 +844,13 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
                 dval = dval + 2.0 * (p.cjac.T @ over) / r
         return val, dval
 
-    def steepest(grad):
-        return np.eye(x.size) * (0.05 * problem.d_far / max(np.linalg.norm(grad), 1e-300))
+    def steepest(grad: Floats) -> Floats:
+        return np.eye(x.size) * (0.05 * problem.d_far
+                                 / max(float(np.linalg.norm(grad)), 1e-300))
 
     for _outer in range(8):
         val, grad = phi(x, r)
+        assert grad is not None             # finite at the start and at accepted points
         H = steepest(grad)
         for _it in range(problem.settings.max_iterations):
             d = -H @ grad
@@ -818,6 +867,7 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
                 alpha *= 0.5
             if not accepted:
                 break
+            assert gn is not None               # accepted: finite
             s, y = xn - x, gn - grad
             x, val, grad = xn, vn, gn
             sy = s @ y
@@ -830,6 +880,7 @@ def dfp(problem: Problem, x0, stage: str = 'dfp'):
         if r < 1e-14:
             break
     p = at(x)
+    assert p.grad is not None               # points with gradients
     v, grad = p.value, p.grad
     problem.remember(x, v, grad)
     gnorm = np.linalg.norm(grad) / f0
@@ -846,13 +897,15 @@ class _Lockstep:
     still running has asked for a design, the designs are evaluated as one batch (in the
     order of the searches, so the batches do not depend on thread timing)."""
 
-    def __init__(self, problem: Problem, count: int, stage: str, space=None) -> None:
+    def __init__(self, problem: Problem, count: int, stage: str,
+                 space: Optional[Space] = None) -> None:
         self.problem, self.stage, self.active, self.space = problem, stage, count, space
         self.cond = threading.Condition()
-        self.asked: dict = {}          # search index -> design
-        self.answers: dict = {}        # search index -> Point or an error
+        self.asked: dict[int, Floats] = {}          # search index -> design
+        # search index -> Point or an error
+        self.answers: dict[int, Union[Point, BaseException]] = {}
 
-    def point(self, i: int, x) -> Point:
+    def point(self, i: int, x: ArrayLike) -> Point:
         with self.cond:
             self.asked[i] = np.array(x, dtype=float)
             self._evaluate_when_all_asked()
@@ -882,8 +935,8 @@ class _Lockstep:
         self.cond.notify_all()
 
 
-def slsqp_together(problem: Problem, starts, stage: str = 'refine',
-                   ftol: float = 1e-14, space: Optional[Box] = None) -> list:
+def slsqp_together(problem: Problem, starts: ArrayLike, stage: str = 'refine',
+                   ftol: float = 1e-14, space: Optional[Box] = None) -> list[LocalResult]:
     """SLSQP from every start at once: the starts go out as one batch, then every round
     of the searches' evaluations does (so several dynamics nodes share them); each search
     sees exactly what it would see alone. Returns one (x, f, ok, msg) per start. With
@@ -892,12 +945,12 @@ def slsqp_together(problem: Problem, starts, stage: str = 'refine',
     first = problem.points(starts, True, stage, problem.limits is not None, space)
     problem.set_scale(first[0].value)
     together = _Lockstep(problem, len(starts), stage, space)
-    out: list = [None] * len(starts)
+    out: list[Any] = [None] * len(starts)     # LocalResult or an error
 
     def search(i: int) -> None:
         known = [first[i]]
 
-        def point(z):
+        def point(z: ArrayLike) -> Point:
             z = np.array(z, dtype=float)
             if known and np.array_equal(known[0].z, z):
                 return known.pop()
@@ -925,7 +978,7 @@ def slsqp_together(problem: Problem, starts, stage: str = 'refine',
 
 
 # -- the global search ------------------------------------------------------------------
-def _box_qp(g, H, lo, hi):
+def _box_qp(g: Floats, H: Floats, lo: Floats, hi: Floats) -> NDArray[np.floating[Any]]:
     """argmin g.d + d.H.d / 2 over lo <= d <= hi, exactly (2 variables): the unconstrained
     minimum if inside, else the best of the edges' minima and the corners."""
     try:
@@ -935,7 +988,8 @@ def _box_qp(g, H, lo, hi):
                 return d
     except np.linalg.LinAlgError:
         pass
-    best, best_q = None, math.inf
+    best: Optional[NDArray[np.floating[Any]]] = None
+    best_q = math.inf
     for i in range(2):
         j = 1 - i
         for b in (lo[i], hi[i]):
@@ -945,20 +999,22 @@ def _box_qp(g, H, lo, hi):
             for c in cands:
                 d = np.zeros(2)
                 d[i], d[j] = b, c
-                q = g @ d + 0.5 * d @ H @ d
+                q = float(g @ d + 0.5 * d @ H @ d)
                 if q < best_q:
                     best, best_q = d, q
+    assert best is not None                 # a corner always beats inf
     return best
 
 
-def _pd(H, floor: float = 1e-3):
+def _pd(H: Floats, floor: float = 1e-3) -> Floats:
     """H made positive definite: |eigenvalues|, at least ``floor`` times the largest."""
     w, V = np.linalg.eigh(0.5 * (H + H.T))
     top = max(float(np.max(np.abs(w))), 1e-6)
-    return (V * np.maximum(np.abs(w), floor * top)) @ V.T
+    pd: Floats = (V * np.maximum(np.abs(w), floor * top)) @ V.T
+    return pd
 
 
-def _local_minima(F, n0: int, n1: int) -> list[int]:
+def _local_minima(F: Floats, n0: int, n1: int) -> list[int]:
     """Indices of grid points no worse than their (8) neighbours, best first."""
     grid = F.reshape(n0, n1)
     pad = np.pad(grid, 1, constant_values=np.inf)
@@ -968,12 +1024,14 @@ def _local_minima(F, n0: int, n1: int) -> list[int]:
     return [int(k) for k in keys[np.argsort(grid.ravel()[keys], kind='stable')]]
 
 
-def _fit_block(Z, L, i: int, j: int, n0: int, n1: int):
+def _fit_block(Z: Floats, L: Floats, i: int, j: int, n0: int, n1: int
+               ) -> tuple[Floats, Floats]:
     """Gradient and (positive definite) Hessian at grid node (i, j) of a quadratic fitted
     to the values of the 3 x 3 block of nodes around it."""
     i0, j0 = min(max(i - 1, 0), n0 - 3), min(max(j - 1, 0), n1 - 3)
     zc = Z[i * n1 + j]
-    rows, rhs = [], []
+    rows: list[list[float]] = []
+    rhs: list[float] = []
     for a in range(i0, i0 + 3):
         for b in range(j0, j0 + 3):
             k = a * n1 + b
@@ -1001,7 +1059,7 @@ def coarse_grid(box: Box) -> tuple[NDArray[np.float64], int, int]:
 class _Basin:
     """One local search of the global stage (trust region on log U in box coordinates)."""
 
-    def __init__(self, point: Point, f, g, H) -> None:
+    def __init__(self, point: Point, f: float, g: Floats, H: Floats) -> None:
         self.z, self.f, self.g, self.H, self.U = point.z.copy(), f, g, H, point.value
         self.point = point
         self.radius = 1.0
@@ -1012,12 +1070,13 @@ class _Basin:
         self.nojump = [False, False]
         self.last = np.zeros(2)     # last accepted step
         self.jumped = 0             # the coordinate of the last jump
-        self.trial = None
+        self.trial: Optional[Floats] = None
         self.kind = ''
         self.pred = 0.0
 
 
-def _jump(b: _Basin, d, box: Box) -> Optional[tuple]:
+def _jump(b: _Basin, d: NDArray[np.floating[Any]], box: Box
+          ) -> Optional[tuple[NDArray[np.floating[Any]], int]]:
     """A step onto the box's limit along a coordinate the basin keeps moving towards
     deep in its logarithmic end (e < 5e-5, or |t| > 0.9999), where the objective flattens
     out exponentially and trust-region steps would only creep: ``(step, coordinate)``."""
@@ -1033,7 +1092,7 @@ def _jump(b: _Basin, d, box: Box) -> Optional[tuple]:
     return None
 
 
-def global_search(problem: Problem) -> tuple:
+def global_search(problem: Problem) -> LocalResult:
     """The default search (see the module's docstring); returns (x, f, ok, msg)."""
     if problem.nvar == 3:
         raise InvalidParameterError('optimize_a1', True,
@@ -1051,19 +1110,20 @@ def global_search(problem: Problem) -> tuple:
         Lp = L + 20.0 * np.maximum(excess, 0.0)
         picks = _local_minima(Lp, n0, n1)[:BASINS]
         results = slsqp_together(problem, Z[picks], 'refine', ftol=1e-12, space=box)
-        best = None
+        best_run: Optional[LocalResult] = None
         for x, f, conv, msg in results:
-            if best is None or f < best[1]:
-                best = (x, f, conv, msg)
-        return best
-    basins = []
+            if best_run is None or f < best_run[1]:
+                best_run = (x, f, conv, msg)
+        assert best_run is not None         # at least one start
+        return best_run
+    basins: list[_Basin] = []
     for k in _local_minima(L, n0, n1)[:BASINS]:
         i, j = divmod(k, n1)
-        g, H = _fit_block(Z, L, i, j, n0, n1)
-        basins.append(_Basin(grid[k], L[k], g, H))
+        g_fit, H_fit = _fit_block(Z, L, i, j, n0, n1)
+        basins.append(_Basin(grid[k], L[k], g_fit, H_fit))
     tol = problem.settings.tolerance
     for _it in range(problem.settings.max_iterations):
-        trials = []
+        trials: list[_Basin] = []
         for b in basins:
             if b.done:
                 continue
@@ -1074,7 +1134,7 @@ def global_search(problem: Problem) -> tuple:
             lo = np.maximum(box.lo - b.z, -b.radius)
             hi = np.minimum(box.hi - b.z, b.radius)
             d = _box_qp(b.g, b.H, lo, hi)
-            b.pred = -(b.g @ d + 0.5 * d @ b.H @ d)
+            b.pred = -float(b.g @ d + 0.5 * d @ b.H @ d)
             b.kind = 'step'
             if b.pred <= tol:
                 if b.exact:
@@ -1082,13 +1142,13 @@ def global_search(problem: Problem) -> tuple:
                     # converged, unless only a trust region shrunk to nothing says so
                     full = _box_qp(b.g, b.H, box.lo - b.z, box.hi - b.z)
                     b.converged = (b.radius > 1e-9 or
-                                   -(b.g @ full + 0.5 * full @ b.H @ full) <= 10 * tol)
+                                   -float(b.g @ full + 0.5 * full @ b.H @ full) <= 10 * tol)
                     continue
                 d, b.kind = np.zeros(2), 'base'      # the grid's fit is flat: look here
             elif b.exact:
-                j = _jump(b, d, box)
-                if j is not None:
-                    (d, b.jumped), b.kind = j, 'jump'
+                jump = _jump(b, d, box)
+                if jump is not None:
+                    (d, b.jumped), b.kind = jump, 'jump'
             b.trial = b.z + d
             trials.append(b)
         if not trials:
@@ -1096,12 +1156,14 @@ def global_search(problem: Problem) -> tuple:
         pts = problem.points(np.array([b.trial for b in trials]), True, 'refine',
                              space=box)
         for b, p in zip(trials, pts):
+            assert b.trial is not None              # set for every trial
             d = b.trial - b.z
             f = math.log(p.value) if p.ok and p.value > 0 else math.inf
-            g = p.grad / p.value if math.isfinite(f) else None
+            g = cast(Floats, p.grad) / p.value if math.isfinite(f) else None
             if b.kind == 'base':
                 b.need_base = False
                 if math.isfinite(f):
+                    assert g is not None
                     b.f, b.g, b.U, b.exact, b.point = f, g, p.value, True, p
                 else:
                     b.done = True
@@ -1110,6 +1172,7 @@ def global_search(problem: Problem) -> tuple:
                 b.radius = 0.25 * float(np.max(np.abs(d)))
                 b.need_base = not b.exact
                 continue
+            assert g is not None                    # f is finite
             if b.kind == 'jump':
                 if f < b.f:
                     b.z, b.f, b.g, b.U, b.point = b.trial, f, g, p.value, p
@@ -1156,7 +1219,7 @@ def global_search(problem: Problem) -> tuple:
 
 
 # -- the whole search -------------------------------------------------------------------
-def _final(problem: Problem, x) -> tuple:
+def _final(problem: Problem, x: Floats) -> tuple[float, Optional[Floats]]:
     """Objective and gradient at the optimum: remembered, or one more evaluation (none
     if the budget has no room for it: then the gradient is None)."""
     last = problem._last
@@ -1175,7 +1238,8 @@ def _final(problem: Problem, x) -> tuple:
 
 def _limit_message(problem: Problem) -> str:
     """Which joint cannot meet its limit, by how much, at the least-violating design."""
-    best = None
+    assert problem.limits is not None
+    best: Optional[tuple[tuple[float, float, float], Floats, Floats]] = None
     for rec in problem.history:
         if rec.objective is None:
             continue
@@ -1200,7 +1264,8 @@ def _limit_message(problem: Problem) -> str:
 def optimize(problem: Problem) -> SearchResult:
     """Run the search the settings ask for and return its result."""
     st = problem.settings
-    converged, msg = False, ''
+    converged: Union[bool, np.bool_] = False
+    msg = ''
     try:
         if st.method == 'global':
             x, f, converged, msg = global_search(problem)
@@ -1234,6 +1299,7 @@ def optimize(problem: Problem) -> SearchResult:
             raise InfeasibleError(f'no feasible design within the budget of '
                                   f'{st.max_evaluations} evaluations') from None
         x = np.asarray(rec.links[1:] if problem.nvar == 2 else rec.links)
+        assert rec.objective is not None    # the best is feasible
         v, grad = float(rec.objective), None
         converged = False
         msg = f'stopped at the budget of {st.max_evaluations} evaluations (not converged)'
@@ -1242,12 +1308,12 @@ def optimize(problem: Problem) -> SearchResult:
     links = problem.links(x)[0]
     path_values, path_peaks = problem._memo[links.tobytes()]
     peak = np.max(path_peaks, axis=0)
-    paths = tuple(PathResult(float(pv), float(w), tuple(map(float, pk)),
+    paths = tuple(PathResult(float(pv), float(w), _triple(pk),
                              None if problem.limits is None else
                              tuple(map(float, problem.limits - pk)))
                   for pv, w, pk in zip(path_values, problem.weights, path_peaks))
     return SearchResult(
-        links=tuple(map(float, links)), ratio=float(links[2] / links[1]), objective=float(v),
+        links=_triple(links), ratio=float(links[2] / links[1]), objective=float(v),
         evaluations=problem.evaluations, rounds=problem.batches,
         gradient_norm=None if grad is None else float(np.linalg.norm(grad)),
         converged=bool(converged), message=msg, method=st.method,

@@ -59,13 +59,13 @@ def setting(default: Any, doc: str, unit: str = '', lo: Optional[float] = None,
                 tuple(choices) if choices is not None else None, optional)
     if isinstance(default, (list, dict, set)):
         raise TypeError('settings take immutable defaults (use a tuple)')
-    meta: dict = {'spec': spec}
+    meta: dict[str, Any] = {'spec': spec}
     if kind is not None:
         meta['kind'] = kind
     return dataclasses.field(default=default, metadata=meta)
 
 
-def specs(cls_or_obj) -> dict[str, Spec]:
+def specs(cls_or_obj: Any) -> dict[str, Spec]:
     """``{field name: Spec}`` of the settings fields of a dataclass (class or instance)."""
     return {f.name: f.metadata['spec'] for f in dataclasses.fields(cls_or_obj)
             if 'spec' in f.metadata}
@@ -128,13 +128,13 @@ def _kind(default: Any) -> type:
     return float
 
 
-def kind_of(cls_or_obj, name: str) -> type:
+def kind_of(cls_or_obj: Any, name: str) -> type:
     """The value type of setting ``name``: bool, int, str, tuple (of floats) or float."""
     f = next(f for f in dataclasses.fields(cls_or_obj) if f.name == name)
     return f.metadata.get('kind') or _kind(f.default)
 
 
-def check_settings(obj) -> None:
+def check_settings(obj: Any) -> None:
     """Validate (and normalise, e.g. int -> float) every settings field of frozen
     dataclass instance ``obj`` in place; raises naming the first bad field."""
     for f in dataclasses.fields(obj):

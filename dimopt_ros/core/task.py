@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import asdict, dataclass, field
-from typing import Any, Optional, Union
+from typing import Any, Iterable, Iterator, Optional, Union, cast
 
 import numpy as np
 
@@ -56,7 +56,7 @@ def _number(key: str, value: Any, positive: bool = False, non_negative: bool = F
 
 
 def _vector(key: str, value: Any, n: int = 3, positive: bool = False,
-            non_negative: bool = False) -> tuple:
+            non_negative: bool = False) -> tuple[float, ...]:
     if isinstance(value, (str, bytes, dict)) or not hasattr(value, '__len__') \
             or len(value) != n:
         raise InvalidParameterError(key, value, f'must be a list of {n} numbers')
@@ -64,7 +64,7 @@ def _vector(key: str, value: Any, n: int = 3, positive: bool = False,
                  for i, v in enumerate(value))
 
 
-def _limits(key: str, value: Any) -> Optional[tuple]:
+def _limits(key: str, value: Any) -> Optional[tuple[float, ...]]:
     """Torque limits: 3 values > 0 [N m], inf = no limit on that joint (None if none)."""
     if value is None:
         return None
@@ -89,9 +89,9 @@ class TaskPath:
     """One move of a task: a :class:`PathSpec` (sampled when needed) or an already
     sampled :class:`Path`, and its weight w > 0."""
 
-    source: Any
+    source: Union[PathSpec, Path]
     weight: float = 1.0
-    _sampled: list = field(default_factory=list, init=False, compare=False, repr=False)
+    _sampled: list[Path] = field(default_factory=list, init=False, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.source, TaskPath):
@@ -115,19 +115,21 @@ class TaskPath:
             self._sampled.append(make_path(self.source))
         return self._sampled[0]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         if self.spec is not None:
             return {'spec': asdict(self.spec), 'weight': self.weight}
         p = self.source
+        assert isinstance(p, Path)          # a PathSpec is its own spec
         return {'arrays': {'times': p.times.tolist(), 'positions': p.positions.tolist(),
                            'velocities': p.velocities.tolist(),
                            'accelerations': p.accelerations.tolist()},
                 'weight': self.weight}
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = 'path') -> 'TaskPath':
+    def from_dict(cls, d: Any, where: str = 'path') -> 'TaskPath':
         if not isinstance(d, dict):
             raise InvalidParameterError(where, d, 'must be a mapping (spec or arrays)')
+        source: Union[PathSpec, Path]
         if 'spec' in d:
             source = _spec_from_dict(d['spec'], where)
         elif 'arrays' in d:
@@ -146,11 +148,11 @@ class Task:
     inf: no limit on that joint; None: no limits; keyword only). A PathSpec or Path given
     in ``paths`` is a TaskPath of weight 1."""
 
-    paths: tuple
-    torque_limits: Optional[tuple] = field(default=None, kw_only=True)
+    paths: tuple[TaskPath, ...]
+    torque_limits: Optional[tuple[float, ...]] = field(default=None, kw_only=True)
 
     def __post_init__(self) -> None:
-        paths = self.paths
+        paths: Any = self.paths             # what was given: normalised here
         if isinstance(paths, (PathSpec, Path, TaskPath)):
             paths = (paths,)
         if isinstance(paths, (str, bytes, dict)) or not hasattr(paths, '__iter__'):
@@ -173,16 +175,20 @@ class Task:
                                                           self.torque_limits))
 
     @classmethod
-    def of(cls, what, torque_limits=None) -> 'Task':
+    def of(cls, what: Union['Task', TaskPath, PathSpec, Path],
+           torque_limits: Optional[tuple[float, ...]] = None) -> 'Task':
         """A task from a Task (itself, with ``torque_limits`` if given), a TaskPath, a
         PathSpec or a Path (a task of one)."""
         if isinstance(what, Task):
             return what if torque_limits is None else cls(what.paths,
                                                           torque_limits=torque_limits)
-        return cls((what,), torque_limits=torque_limits)
+        # a PathSpec or Path becomes a TaskPath in __post_init__
+        return cls(cast('tuple[TaskPath, ...]', (what,)), torque_limits=torque_limits)
 
     @classmethod
-    def from_paths(cls, paths, weights=None, torque_limits=None) -> 'Task':
+    def from_paths(cls, paths: Iterable[Union[PathSpec, Path]],
+                   weights: Optional[Iterable[float]] = None,
+                   torque_limits: Optional[tuple[float, ...]] = None) -> 'Task':
         """A task from PathSpecs / Paths and their weights (default 1 each)."""
         paths = tuple(paths)
         weights = (1.0,) * len(paths) if weights is None else tuple(weights)
@@ -202,7 +208,7 @@ class Task:
         return len(self.paths)
 
     @property
-    def weights(self) -> tuple:
+    def weights(self) -> tuple[float, ...]:
         return tuple(p.weight for p in self.paths)
 
     def sampled(self) -> list[Path]:
@@ -213,7 +219,7 @@ class Task:
         """The spec of each path (None for a path given as arrays)."""
         return [p.spec for p in self.paths]
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready form (sampled paths without a spec as their arrays; a joint without
         a limit as null)."""
         return {'paths': [p.to_dict() for p in self.paths],
@@ -221,13 +227,13 @@ class Task:
                 [v if math.isfinite(v) else None for v in self.torque_limits]}
 
     @classmethod
-    def from_dict(cls, d: dict) -> 'Task':
+    def from_dict(cls, d: dict[str, Any]) -> 'Task':
         paths = [TaskPath.from_dict(p, f'paths[{i}]') for i, p in enumerate(d.get('paths', []))]
         limits = d.get('torque_limits')
         return cls(tuple(paths), torque_limits=tuple(limits) if limits is not None else None)
 
 
-def _spec_from_dict(d: dict, where: str = 'path') -> PathSpec:
+def _spec_from_dict(d: Any, where: str = 'path') -> PathSpec:
     if not isinstance(d, dict):
         raise InvalidParameterError(where, d, 'must be a mapping of PathSpec fields')
     d = dict(d)
@@ -252,8 +258,8 @@ def _path_from_mapping(i: int, entry: Any) -> tuple[PathSpec, float]:
     for key in ('start', 'goal'):
         if key not in entry:
             raise InvalidParameterError(f'{where}.{key}', None, 'missing')
-    kwargs: dict = {'start': _vector(f'{where}.start', entry['start']),
-                    'goal': _vector(f'{where}.goal', entry['goal'])}
+    kwargs: dict[str, Any] = {'start': _vector(f'{where}.start', entry['start']),
+                              'goal': _vector(f'{where}.goal', entry['goal'])}
     for key in ('duration', 'peak_speed', 'acceleration'):
         if entry.get(key) is not None:
             kwargs[key] = _number(f'{where}.{key}', entry[key], positive=True)
@@ -285,9 +291,9 @@ class TaskFile:
     ``task, material = load_task(...)``."""
 
     task: Task
-    material: dict
+    material: dict[str, Any]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Any]:
         return iter((self.task, self.material))
 
 
@@ -300,7 +306,7 @@ def task_from_mapping(data: Any) -> TaskFile:
         if key not in TOP_KEYS:
             raise InvalidParameterError(str(key), data[key],
                                         f'unknown key (known: {", ".join(TOP_KEYS)})')
-    material: dict = {}
+    material: dict[str, Any] = {}
     if data.get('gravity') is not None:
         material['gravity'] = _number('gravity', data['gravity'], non_negative=True)
     if data.get('payload') is not None:
@@ -352,7 +358,7 @@ def parse_task(text: str, name: str = 'task') -> TaskFile:
     return task_from_mapping(data)
 
 
-def load_task(path: Union[str, os.PathLike]) -> TaskFile:
+def load_task(path: Union[str, os.PathLike[str]]) -> TaskFile:
     """The task (and material values) of the task file at ``path``."""
     try:
         with open(path, encoding='utf-8') as f:

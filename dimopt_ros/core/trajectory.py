@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Any, Hashable, Optional, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidParameterError
 from .validate import choice, integer, positive, vector3
@@ -118,12 +118,15 @@ class PathSpec:
             elif self.peak_speed is not None:
                 T = 2.0 * L / self.peak_speed
             else:
+                assert self.acceleration is not None      # checked in __post_init__
                 T = 2.0 * math.sqrt(L / self.acceleration)
             return T, 2.0 * L / T, 4.0 * L / (T * T)
         A = self.acceleration
+        assert A is not None                    # trapezoidal: checked in __post_init__
         if self.peak_speed is not None:
             v = min(self.peak_speed, math.sqrt(A * L))  # cannot reach it: triangular
             return L / v + v / A, v, A
+        assert self.duration is not None        # one of duration, peak_speed
         T = self.duration
         disc = A * A * T * T - 4.0 * A * L
         if disc < 0.0:
@@ -181,7 +184,8 @@ class Path:
     positions: NDArray[np.float64]
     velocities: NDArray[np.float64]
     accelerations: NDArray[np.float64]
-    cache: dict = field(default_factory=dict, compare=False, repr=False)  # derived data
+    # derived data
+    cache: dict[Hashable, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def samples(self) -> int:
@@ -237,7 +241,8 @@ def make_path(spec: PathSpec) -> Path:
     return Path(spec, t, p0 + s[:, None] * u, sd[:, None] * u, sdd[:, None] * u)
 
 
-def path_from_arrays(times: Sequence[float], positions, velocities, accelerations,
+def path_from_arrays(times: Sequence[float], positions: ArrayLike, velocities: ArrayLike,
+                     accelerations: ArrayLike,
                      spec: Optional[PathSpec] = None) -> Path:
     """Build a :class:`Path` from arrays (e.g. a received message), validating them.
 

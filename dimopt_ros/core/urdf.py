@@ -49,7 +49,7 @@ def _vec(*xs: float) -> str:
     return ' '.join(_f(x) for x in xs)
 
 
-def _inertial(mass: float, xyz, diag) -> list[str]:
+def _inertial(mass: float, xyz: Sequence[float], diag: Sequence[float]) -> list[str]:
     ixx, iyy, izz = diag
     return ['    <inertial>',
             f'      <origin xyz="{_vec(*xyz)}" rpy="0 0 0"/>',
@@ -59,7 +59,8 @@ def _inertial(mass: float, xyz, diag) -> list[str]:
             '    </inertial>']
 
 
-def _cylinder(kind: str, length: float, radius: float, xyz, rpy) -> list[str]:
+def _cylinder(kind: str, length: float, radius: float, xyz: Sequence[float],
+              rpy: Sequence[float]) -> list[str]:
     lines = [f'    <{kind}>',
              f'      <origin xyz="{_vec(*xyz)}" rpy="{_vec(*rpy)}"/>',
              f'      <geometry><cylinder radius="{_f(radius)}" length="{_f(length)}"/>'

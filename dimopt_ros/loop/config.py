@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from ..core.errors import InvalidParameterError
 from ..core.settings import check_settings, setting
@@ -12,10 +13,12 @@ from ..core.trajectory import MAX_SAMPLES, PROFILES, PathSpec
 
 CODECS = ('cdr', 'rclpy')
 # the hot path's settings, the same on both ends of the loop (the benchmark's ablations)
-HOT_PATH_THREAD = dict(doc='serve the loop\'s hot subscription (candidates, answers) from a '
-                       'thread of its own (false: from the executor)')
-WIRE_CODEC = dict(doc='how candidates and answers are read and written: our CDR codec, or '
-                  'rclpy message objects', choices=CODECS)
+HOT_PATH_THREAD: dict[str, Any] = dict(
+    doc='serve the loop\'s hot subscription (candidates, answers) from a thread of its own '
+        '(false: from the executor)')
+WIRE_CODEC: dict[str, Any] = dict(
+    doc='how candidates and answers are read and written: our CDR codec, or rclpy message '
+        'objects', choices=CODECS)
 
 JOINT_STREAMS = ('all', 'best', 'off')
 

@@ -50,6 +50,8 @@ class _Sent:
 
 
 class GraphEvaluator:
+    _malformed: list[int]                  # candidate ids answered malformed (this round)
+
     def __init__(self, run_id: str, paths: list, material, objective_name: str,
                  publish: Callable[[bytes], None], evaluators: Callable[[], list],
                  timeout: float, retries: int, nodes: Optional[list] = None,
@@ -144,6 +146,7 @@ class GraphEvaluator:
         if fresh or stale:
             known = set(self._seen[1]) if self._seen else set()
             self._seen = (now, sorted(set(self._evaluators()) | known))
+        assert self._seen is not None           # not stale
         return self._seen[1]
 
     def _assign(self, names: list, avoid: str = '') -> str:

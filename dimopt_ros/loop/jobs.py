@@ -10,7 +10,7 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass, field, replace
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 from ..core.errors import InvalidParameterError
 from ..core.evaluate import Material
@@ -31,7 +31,7 @@ def new_run_id() -> str:
 def overrides_from_msg(s) -> dict:
     """The fields a RunSettings message sets: ``{(class, field): value}``; NaN, infinite
     or out-of-range values are refused (never taken as "unset")."""
-    out = {}
+    out: dict[tuple[type, str], Any] = {}
     for name, key in MESSAGE_FIELDS.items():
         v = getattr(s, name)
         if isinstance(v, str):
@@ -92,7 +92,7 @@ def make_config(run_id: str, path_ids, weights, overrides: dict, params: dict,
     for k, x in enumerate(w):
         if not (math.isfinite(x) and x > 0):
             raise InvalidParameterError(f'weights[{k}]', x, 'must be finite and > 0')
-    built = {}
+    built: dict[type, Any] = {}
     for cls in (SearchSettings, Material, LoopSettings):
         values = dict(params.get(cls, {}))
         for (c, name), v in overrides.items():

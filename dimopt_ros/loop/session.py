@@ -17,7 +17,7 @@ from dataclasses import replace
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
 import numpy as np
 
@@ -31,7 +31,14 @@ from ..wire.profiles import profile_cdr, read_profile
 from ..wire.results import result_msg, status_msg
 from .evaluator import GraphEvaluator
 from .jobs import Job
-from .paths import PathBook
+from .paths import KnownPath, PathBook
+
+if TYPE_CHECKING:
+    from ..recording.process import Recorders, RemoteRecorder
+
+# a status not sent yet: (state, stage, rounds, evaluations, best links, best objective,
+# message), the arguments of status_msg after the run id
+Status = tuple[str, str, int, int, Any, Any, str]
 
 RESERVE_PER_ROW = 100        # bytes of a recording per path row and design, about
 RESERVE_DESIGNS = 150        # designs a run is reserved room for, without a budget
@@ -48,8 +55,8 @@ class Ports:
     handshake: Callable                  # (run id, cancelled) -> nodes or None
     paths: PathBook
     trajectory_paths: Callable           # (timeout) -> (path ids, weights)
-    recorders: object                    # Recorders
-    log: object
+    recorders: Recorders
+    log: Any                             # the node's logger
     now: Callable[[], float]             # [s] the node's clock
     exact: Callable                      # msg -> its CDR bytes (no padding)
     visuals: Callable                    # (design, entries, material, stamp) -> {key: msg}
@@ -57,14 +64,15 @@ class Ports:
 
 class RunSession:
     def __init__(self, job: Job, ports: Ports) -> None:
+        assert job.config is not None        # a job that runs has its config
         self.job, self.cfg, self.ports = job, job.config, ports
         self.run_id = self.cfg.run_id
         self.started = time.time()
         self.evaluator: Optional[GraphEvaluator] = None
-        self.recorder = None
+        self.recorder: Optional[RemoteRecorder] = None
         self.problem: Optional[Problem] = None
         self.frame_id = ''
-        self._status: Optional[tuple] = None       # a status not sent yet
+        self._status: Optional[Status] = None      # a status not sent yet
         self._feedback_at = 0.0
         self._closed = threading.Event()
         self.stage = 'queued'
@@ -99,6 +107,7 @@ class RunSession:
             self._stream(p.path_id)
 
     def _stream(self, path_id: str) -> None:
+        assert self.recorder is not None     # called when recording
         topic, type_name, qos = self.ports.topics['joint_states']
         self.recorder.record_stream(topic, type_name, qos, self.ports.topics['profiles'][0],
                                     path_id, self.cfg.material.elbow, time.time_ns())
@@ -144,6 +153,8 @@ class RunSession:
 
     def run(self) -> None:
         cfg, ports = self.cfg, self.ports
+        entries: list[KnownPath]
+        weights: tuple[float, ...]
         result, message, outcome, entries, weights = None, '', 'failed', [], ()
         try:
             entries, weights = self._entries()
@@ -288,6 +299,7 @@ class RunSession:
         from ..core.evaluate import evaluate
         from ..wire.joint_states import joint_state_rows, row_stamps
         ev = evaluate(entry.path, links, self.cfg.material)
+        assert self.recorder is not None     # called when recording
         topic, type_name, qos = self.ports.topics['joint_states']
         now = time.time_ns()
         for k, data in enumerate(joint_state_rows(f'{self.run_id}/best',

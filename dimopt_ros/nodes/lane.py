@@ -14,7 +14,7 @@ matching, QoS).
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from typing import Any, Callable
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -39,7 +39,7 @@ def take_queued(sub, limit: int = 1000) -> list:
     """Messages already waiting on subscription ``sub`` (raw: CDR bytes), taken at once (at
     most ``limit``): the executor hands a callback one message per wake-up, which costs far
     more than the message, so a callback of a busy topic empties the queue itself."""
-    out = []
+    out: list[Any] = []
     with sub.handle:
         while len(out) < limit:
             got = sub.handle.take_message(sub.msg_type, sub.raw)

@@ -104,6 +104,7 @@ class Worker:
         self.thread.start()
 
     def submit(self, job: Job) -> bool:
+        assert job.config is not None        # a refused request never becomes a run
         run_id = job.config.run_id
         if run_id in self._ids:
             job.on_done(self._refused(job, f'run_id={run_id!r}: already used by a run of '

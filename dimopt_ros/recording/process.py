@@ -32,9 +32,12 @@ import struct
 import subprocess
 import sys
 import threading
-from typing import Callable, Optional
+from typing import TYPE_CHECKING, Callable, Optional
 
 from .errors import RecordingError
+
+if TYPE_CHECKING:
+    from .service import Service
 
 FRAME = struct.Struct('<BIIQI')   # kind, recorder id, channel id, stamp [ns], length
 OPEN, CHANNEL, MESSAGE, STREAM, CLOSE = range(1, 6)
@@ -54,7 +57,7 @@ class Recorders:
         self._waiting: dict = {}          # recorder id -> callback(error or None)
         self._errors: dict = {}           # recorder id -> first error
         self._closed = False
-        self._service = None
+        self._service: Optional[Service] = None
 
     def open(self, path: str, run_metadata: dict, max_stream_rows: int = 0) -> 'RemoteRecorder':
         """A recorder of the file ``path`` (created by the caller)."""
@@ -76,6 +79,7 @@ class Recorders:
 
     def send(self, frames: bytes, urgent: bool) -> bool:
         with self._lock:
+            assert self._service is not None     # started by open()
             self._service.frames(frames)
         return True
 
@@ -173,7 +177,8 @@ class RecorderProcess(Recorders):
         except BlockingIOError:
             pass                  # wake-ups it has not read yet: it will look
 
-    def _replies(self, proc: subprocess.Popen) -> None:
+    def _replies(self, proc: subprocess.Popen[bytes]) -> None:
+        assert proc.stdout is not None           # a pipe
         for line in proc.stdout:
             try:
                 reply = json.loads(line)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from typing import Any
 
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
@@ -31,8 +32,8 @@ def recover(src: str, dst: str, force: bool = False) -> dict:
     folder = os.path.dirname(os.path.abspath(dst))
     if not os.path.isdir(folder):
         raise BagError(f'{dst}: no folder {folder}')
-    kept = {'messages': 0, 'metadata': 0, 'stopped_at': 'end of file',
-            'dropped_chunks': []}
+    kept: dict[str, Any] = {'messages': 0, 'metadata': 0, 'stopped_at': 'end of file',
+                            'dropped_chunks': []}
     damaged: list = []
     items: list = []
     header = None

@@ -39,7 +39,8 @@ class RunWriter:
         self.path = path
         self._file = _Unbuffered(fd)
         self._lock = threading.Lock()
-        self._writer = Writer(self._file, chunk_size=chunk_size,
+        # mcap's annotation asks for an IO, but its Writer only calls write() and tell()
+        self._writer = Writer(self._file, chunk_size=chunk_size,  # type: ignore[arg-type]
                               compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._schemas: dict = {}
         self._channels: dict = {}     # topic -> (channel id, type name, qos text, hash)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -12,6 +12,7 @@ from ..core.case import Case
 from ..core.evaluate import Material, evaluate
 from ..core.search import Problem, Record, SearchSettings
 from ..core.task import Task
+from ..core.trajectory import Path
 from . import plots
 
 SNAPSHOTS = 5                 # instants of the arm drawn by ``dimopt plot``
@@ -76,7 +77,7 @@ def _fields(cls, d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
 
 
-def run_model(meta: dict) -> tuple[Material, SearchSettings, Optional[tuple]]:
+def run_model(meta: dict) -> tuple[Material, SearchSettings, Optional[tuple[float, ...]]]:
     """Material, search settings and torque limits (None: none) of a run's metadata
     (the nested form ``{search, material, torque_limits}``, or a former flat one)."""
     settings = meta.get('settings') or {}
@@ -91,7 +92,7 @@ def run_model(meta: dict) -> tuple[Material, SearchSettings, Optional[tuple]]:
     return material, search, lim
 
 
-def run_paths(bag) -> list[tuple[str, object, float]]:
+def run_paths(bag) -> list[tuple[str, Path, float]]:
     """``(path id, core Path, weight)`` of the run's task, in the task's order (every
     recorded path with weight 1 when the metadata has no task)."""
     from ..recording.inspect import paths_of
@@ -165,7 +166,7 @@ def run_figures(bag, out: str) -> list[str]:
         profiles = [m.decoded for m in bag.ending('dimopt/torque_profiles')
                     if m.decoded.feasible and m.decoded.path_id == first_id
                     and len(m.decoded.torques) == 3 * rows]
-        best = []          # the best design and the best ones 5 % away from those picked
+        best: list[Any] = []    # the best design and the best ones 5 % away from those picked
         for p in sorted(profiles, key=lambda p: p.objective):
             a = np.asarray(p.link_lengths, dtype=float)
             if all(np.linalg.norm(a - np.asarray(b.link_lengths)) > 0.05 * np.linalg.norm(a)

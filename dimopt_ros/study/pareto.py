@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Optional
+from typing import Any, Optional
 
 from ..core.errors import DimoptError, InvalidParameterError
 from ..core.evaluate import Material
@@ -74,7 +74,7 @@ def pareto_front(task: Task, material: Material = Material(),
                      f'max_reach_factor x d_far = {top:.6g} m: raise max_reach_factor to '
                      'see beyond it')
     span = s_star - s_min
-    out = []
+    out: list[dict[str, Any]] = []
     if span <= 1e-9 * s_min:
         notes.append('the unconstrained optimum is at the reach limit: no trade-off')
     else:

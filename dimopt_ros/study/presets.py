@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from ..core.case import Case
 from ..core.evaluate import Material
 from ..core.search import SearchSettings
+from ..core.task import Task
 from ..core.trajectory import PathSpec
 
-ASSUMPTIONS = {
+ASSUMPTIONS: dict[str, dict[str, Any]] = {
     'paper-figures': {
         'what': 'Figs 6-9: objective and a3/a2 vs path direction, no gravity',
         'start': '(1.5, 0, Z) m, Z in {0.5, 1.0, 1.5}', 'path length': '1 m',
@@ -63,7 +65,7 @@ def direction(start, phi_deg: float) -> tuple:
 
 def _case(start, d, length, gravity, samples=101) -> Case:
     goal = tuple(s + length * c for s, c in zip(start, d))
-    return Case(PathSpec(tuple(start), goal, duration=1.0, samples=samples),
+    return Case(Task.of(PathSpec(tuple(start), goal, duration=1.0, samples=samples)),
                 Material(gravity=gravity), SearchSettings())
 
 

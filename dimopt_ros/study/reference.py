@@ -13,6 +13,7 @@ from ..core.case import Case
 from ..core.errors import DimoptError
 from ..core.evaluate import Material
 from ..core.search import BOX_STEP, Box, SearchSettings
+from ..core.task import Task
 from ..core.trajectory import PathSpec
 
 
@@ -40,7 +41,7 @@ def varied_cases(n: int, seed: int, samples: int = 101, margin: float = 0.0) -> 
                                 acceleration=6.0 * length / T ** 2, profile='trapezoidal')
             else:
                 spec = PathSpec(tuple(start), tuple(goal), duration=T, samples=samples)
-            case = Case(spec, Material(gravity=gravity), SearchSettings(margin=margin))
+            case = Case(Task.of(spec), Material(gravity=gravity), SearchSettings(margin=margin))
             Box(case.problem())
         except DimoptError:
             continue

@@ -5,6 +5,7 @@ import base64
 import html
 import json
 import os
+from typing import Optional, Sequence
 
 
 def _img(path: str) -> str:
@@ -29,8 +30,8 @@ def _table(rows: list[dict], columns: list[str]) -> str:
 
 
 def write_report(path: str, title: str, settings: dict, figures: list[str],
-                 rows: list[dict] = (), columns: list[str] = (), verdicts=(),
-                 summary: dict = None) -> str:
+                 rows: Sequence[dict] = (), columns: Sequence[str] = (), verdicts=(),
+                 summary: Optional[dict] = None) -> str:
     parts = [f'<!doctype html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
              '</title><style>body{font-family:sans-serif;max-width:1100px;margin:auto}'
              'table{border-collapse:collapse;font-size:12px}td,th{border:1px solid #ccc;'

@@ -15,6 +15,7 @@ import json
 import math
 import re
 from dataclasses import asdict, replace
+from typing import Any, Optional
 
 from ..core.case import Case
 from ..core.errors import InvalidParameterError
@@ -160,7 +161,9 @@ def apply(task: Task, material: Material, key: str, value) -> tuple[Task, Materi
             raise InvalidParameterError(f'--grid {key}', value, 'must be > 0')
         return Task(task.paths, torque_limits=tuple(v * value for v in task.torque_limits)), \
             material
-    k = int(WEIGHT_KEY.fullmatch(key).group(1))
+    weight = WEIGHT_KEY.fullmatch(key)
+    assert weight is not None            # parse_grid let only known keys through
+    k = int(weight.group(1))
     if k >= len(task):
         raise InvalidParameterError(f'--grid {key}', value, f'the task has {len(task)} '
                                     f'path(s): K must be 0 to {len(task) - 1}')
@@ -186,7 +189,7 @@ def case_id(labels: dict) -> str:
     return f'task-{digest}'
 
 
-def task_cases(task: Task, material: Material, axes, search: SearchSettings = None
+def task_cases(task: Task, material: Material, axes, search: Optional[SearchSettings] = None
                ) -> list[StudyCase]:
     """Every combination of the axes' values applied to the task and material."""
     search = search or SearchSettings()
@@ -196,7 +199,7 @@ def task_cases(task: Task, material: Material, axes, search: SearchSettings = No
     for key, values in axes:          # each value alone first: the error names it
         for v in values:
             apply(task, material, key, v)
-    combos = [()]
+    combos: list[tuple[tuple[str, Any], ...]] = [()]
     for key, values in axes:
         combos = [c + ((key, v),) for c in combos for v in values]
     out = []

@@ -7,10 +7,10 @@ decides how lean the answer is.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import InvalidParameterError
 from ..core.evaluate import Material
@@ -49,7 +49,8 @@ class CandidateData(NamedTuple):
     stamp_ns: int = 0
 
 
-def candidate_cdr(run_id: str, candidate_id: int, links, material: Material, path_id: str,
+def candidate_cdr(run_id: str, candidate_id: int, links: ArrayLike, material: Material,
+                  path_id: str,
                   path_digest: str = '', evaluator: str = '', want: Want = Want(),
                   stamp_ns: int = 0) -> bytes:
     """The CDR bytes of one DesignCandidate, to publish as they are."""
@@ -89,7 +90,7 @@ def read_candidate(data: bytes) -> CandidateData:
     return out
 
 
-def candidate_from_msg(msg) -> CandidateData:
+def candidate_from_msg(msg: Any) -> CandidateData:
     """A DesignCandidate message object (rclpy) as :class:`CandidateData`."""
     return CandidateData(
         msg.run_id, int(msg.candidate_id), msg.path_id, msg.path_digest, msg.evaluator,
@@ -100,7 +101,7 @@ def candidate_from_msg(msg) -> CandidateData:
         msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec)
 
 
-def candidate_to_msg(c: CandidateData):
+def candidate_to_msg(c: CandidateData) -> Any:
     """The rclpy message of :class:`CandidateData` (tests, tools)."""
     from dimopt_msgs.msg import DesignCandidate
     msg = DesignCandidate(
@@ -136,5 +137,7 @@ def candidate_values(c: CandidateData) -> tuple[NDArray[np.float64], Material]:
                                     f'must be one of {", ".join(OBJECTIVES)}')
     material = Material(mass_per_length=c.mass_per_length, radius=c.radius,
                         gravity=c.gravity, elbow=c.elbow, payload_mass=c.payload_mass,
-                        payload_inertia=tuple(float(v) for v in c.payload_inertia))
+                        # Material checks that there are three
+                        payload_inertia=cast('tuple[float, float, float]',
+                                             tuple(float(v) for v in c.payload_inertia)))
     return links, material

@@ -18,7 +18,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import DimoptError
 
@@ -61,14 +61,14 @@ class CdrWriter:
         self.buf += data
         self.buf.append(0)
 
-    def f64_array(self, values) -> None:
+    def f64_array(self, values: ArrayLike) -> None:
         """A fixed-size float64 array (its size is the type's, not on the wire)."""
         a = np.ascontiguousarray(values, dtype='<f8')
         if a.size:
             self._align(8)
             self.buf += a.tobytes()
 
-    def f64_sequence(self, values) -> None:
+    def f64_sequence(self, values: ArrayLike) -> None:
         a = np.ascontiguousarray(values, dtype='<f8')
         self.u32(a.size)
         if a.size:
@@ -105,21 +105,24 @@ class CdrReader:
         if start + 4 > self.end:
             raise self._short(what, start + 4)
         self.pos = start + 4
-        return _U32.unpack_from(self.data, start)[0]
+        value: int = _U32.unpack_from(self.data, start)[0]
+        return value
 
     def i32(self, what: str) -> int:
         start = self.pos + (-self.pos & 3)
         if start + 4 > self.end:
             raise self._short(what, start + 4)
         self.pos = start + 4
-        return _I32.unpack_from(self.data, start)[0]
+        value: int = _I32.unpack_from(self.data, start)[0]
+        return value
 
     def f64(self, what: str) -> float:
         start = self.pos + (-(self.pos - 4) & 7)
         if start + 8 > self.end:
             raise self._short(what, start + 8)
         self.pos = start + 8
-        return _F64.unpack_from(self.data, start)[0]
+        value: float = _F64.unpack_from(self.data, start)[0]
+        return value
 
     def boolean(self, what: str) -> bool:
         if self.pos + 1 > self.end:

@@ -3,16 +3,22 @@ optimiser sends - ``dimopt sweep --graph``, the benchmarks, the tests, any rclpy
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Iterable, Optional, Sequence
 
 from dimopt_msgs.action import Optimize
 from dimopt_msgs.msg import RunSettings
 
 from .paths import path_to_msg
 
+if TYPE_CHECKING:
+    from ..core.evaluate import Material
+    from ..core.search import SearchSettings
+    from ..core.trajectory import Path
 
-def run_settings(search=None, material=None, torque_limits: Optional[tuple] = None,
-                 **fields) -> RunSettings:
+
+def run_settings(search: Optional[SearchSettings] = None, material: Optional[Material] = None,
+                 torque_limits: Optional[Sequence[float]] = None,
+                 **fields: Any) -> RunSettings:
     """A RunSettings setting every field of ``search`` (SearchSettings) and ``material``
     given (None: left unset), the torque limits (inf or 0: none on that joint) and any
     message ``fields``."""
@@ -34,8 +40,9 @@ def run_settings(search=None, material=None, torque_limits: Optional[tuple] = No
     return msg
 
 
-def goal(run_id: str = '', paths=(), weights=(), settings: Optional[RunSettings] = None,
-         path_ids=(), frame_id: str = 'base_link') -> Optimize.Goal:
+def goal(run_id: str = '', paths: Iterable[Path] = (), weights: Iterable[float] = (),
+         settings: Optional[RunSettings] = None, path_ids: Iterable[str] = (),
+         frame_id: str = 'base_link') -> Optimize.Goal:
     """A goal with ``paths`` (core Paths, given ids ``<run id>-p<k>``) and/or ``path_ids``."""
     msgs = [path_to_msg(p, f'{run_id or "goal"}-p{k + 1}', frame_id)
             for k, p in enumerate(paths)]

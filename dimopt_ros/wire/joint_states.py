@@ -8,14 +8,15 @@ bytes from the answers it records.
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .cdr import CdrWriter
 
 JOINT_NAMES = ('joint1', 'joint2', 'joint3')
 
 
-def joint_state_rows(frame_id: str, stamps_ns, q, qd, tau) -> list[bytes]:
+def joint_state_rows(frame_id: str, stamps_ns: ArrayLike, q: ArrayLike, qd: ArrayLike,
+                     tau: ArrayLike) -> list[bytes]:
     """One JointState's CDR bytes per row: stamped ``stamps_ns`` (N,) [ns], ``q``, ``qd``,
     ``tau`` (N, 3); ``header.frame_id`` = ``frame_id`` (``<run id>/<candidate id>``)."""
     stamps = np.asarray(stamps_ns, dtype=np.int64)
@@ -44,6 +45,6 @@ def joint_state_rows(frame_id: str, stamps_ns, q, qd, tau) -> list[bytes]:
     return [r.tobytes() for r in rows]
 
 
-def row_stamps(start_ns: int, times) -> NDArray[np.int64]:
+def row_stamps(start_ns: int, times: ArrayLike) -> NDArray[np.int64]:
     """[ns] the stamps of a stream starting at ``start_ns``: + each row's time."""
     return int(start_ns) + np.round(np.asarray(times, dtype=float) * 1e9).astype(np.int64)

@@ -5,6 +5,7 @@ that ties a candidate to the exact path it was computed for, and the path index.
 from __future__ import annotations
 
 import hashlib
+from typing import Iterable
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -26,7 +27,8 @@ def time_to_msg(seconds: float) -> Time:
 
 
 def time_from_msg(t: Time) -> float:
-    return t.sec + t.nanosec * 1e-9
+    seconds: float = t.sec + t.nanosec * 1e-9
+    return seconds
 
 
 def path_digest(path: Path) -> str:
@@ -62,7 +64,7 @@ def path_to_msg(path: Path, path_id: str, frame_id: str = 'base_link',
     return msg
 
 
-def check_path_header(msg) -> str:
+def check_path_header(msg: CartesianPath) -> str:
     """The path id of a CartesianPath, checked with its frame id: a safe id, a bounded
     frame id. Raises InvalidParameterError."""
     safe_id('path_id', msg.path_id)
@@ -70,7 +72,8 @@ def check_path_header(msg) -> str:
         raise InvalidParameterError('header.frame_id', msg.header.frame_id[:80], 'too long')
     if len(msg.profile) > MAX_ID:
         raise InvalidParameterError('profile', msg.profile[:80], 'too long')
-    return msg.path_id
+    path_id: str = msg.path_id
+    return path_id
 
 
 def path_from_msg(msg: CartesianPath) -> Path:
@@ -157,7 +160,7 @@ def path_info(path_id: str, path: Path, source: str, frame_id: str) -> PathInfo:
                     goal=Point(x=float(p1[0]), y=float(p1[1]), z=float(p1[2])))
 
 
-def path_index(current: str, infos: list, stamp: float = 0.0) -> PathIndex:
+def path_index(current: str, infos: Iterable[PathInfo], stamp: float = 0.0) -> PathIndex:
     msg = PathIndex(current_path_id=current, paths=list(infos))
     msg.header.stamp = time_to_msg(stamp)
     return msg

@@ -7,13 +7,13 @@ asked (:class:`~dimopt_ros.wire.candidates.Want`).
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
+from typing import Any, NamedTuple, Optional, Sequence, cast
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..core.errors import InvalidParameterError
-from .candidates import CandidateData
+from .candidates import CandidateData, Want
 from .cdr import CdrReader, CdrWriter
 
 _NONE = np.zeros(0)
@@ -71,8 +71,9 @@ def read_profile(data: bytes) -> ProfileData:
     stamp, _ = r.header()
     head = (r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
             r.string('evaluator'), r.f64_array(3, 'link_lengths'))
-    arrays = tuple(r.f64_sequence(name) for name in (
-        'times', 'positions', 'velocities', 'accelerations', 'torques', 'torque_jacobian'))
+    arrays = cast('tuple[Floats, Floats, Floats, Floats, Floats, Floats]', tuple(
+        r.f64_sequence(name) for name in (
+            'times', 'positions', 'velocities', 'accelerations', 'torques', 'torque_jacobian')))
     out = ProfileData(*head, *arrays, r.f64('objective'), r.f64_sequence('gradient'),
                       r.f64_array(3, 'peak_torque'), r.boolean('feasible'),
                       r.string('reason'), stamp, bytes(data))
@@ -80,9 +81,9 @@ def read_profile(data: bytes) -> ProfileData:
     return out
 
 
-def profile_from_msg(msg) -> ProfileData:
+def profile_from_msg(msg: Any) -> ProfileData:
     """A TorqueProfile message object (rclpy) as :class:`ProfileData`."""
-    def arr(a):
+    def arr(a: ArrayLike) -> Floats:
         return np.asarray(a, dtype=float)
     return ProfileData(msg.run_id, int(msg.candidate_id), msg.path_id, msg.evaluator,
                        arr(msg.link_lengths), arr(msg.times), arr(msg.positions),
@@ -92,14 +93,16 @@ def profile_from_msg(msg) -> ProfileData:
                        msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec)
 
 
-def answer(c: CandidateData, evaluator: str, rows: int, tau, objective: float, gradient,
-           peak, feasible: bool, reason: str = '', times=None, q=None, qd=None, qdd=None,
-           dtau=None, stamp_ns: int = 0) -> ProfileData:
+def answer(c: CandidateData, evaluator: str, rows: int, tau: Optional[ArrayLike],
+           objective: float, gradient: Optional[ArrayLike], peak: ArrayLike, feasible: bool,
+           reason: str = '', times: Optional[ArrayLike] = None, q: Optional[ArrayLike] = None,
+           qd: Optional[ArrayLike] = None, qdd: Optional[ArrayLike] = None,
+           dtau: Optional[ArrayLike] = None, stamp_ns: int = 0) -> ProfileData:
     """The answer to candidate ``c``: what it asked for of the given arrays (per-row
     (rows, 3) arrays, dtau (rows, 3, 3)); only the reason if infeasible."""
     want = c.want
 
-    def flat(a, needed: bool):
+    def flat(a: Optional[ArrayLike], needed: bool) -> Floats:
         return np.ascontiguousarray(a, dtype=float).ravel() if needed and a is not None \
             else _NONE
     ok = bool(feasible)
@@ -119,7 +122,8 @@ def infeasible(c: CandidateData, evaluator: str, reason: str) -> ProfileData:
     return answer(c, evaluator, 0, None, 0.0, None, np.zeros(3), False, reason)
 
 
-def check_profile(p: ProfileData, rows: int, want, gradient_optional: bool = True) -> None:
+def check_profile(p: ProfileData, rows: int, want: Want,
+                  gradient_optional: bool = True) -> None:
     """A feasible answer's arrays against the path (``rows`` rows) and the candidate's
     ``want``: sizes and finiteness; raises InvalidParameterError naming the field. The
     gradient and the jacobians may be left out (an evaluator of another stack without
@@ -149,7 +153,8 @@ def check_profile(p: ProfileData, rows: int, want, gradient_optional: bool = Tru
         raise InvalidParameterError('objective', p.objective, 'must be finite')
 
 
-def stack(profiles: list, field: str, rows: int, per: int) -> Optional[NDArray[np.float64]]:
+def stack(profiles: Sequence[ProfileData], field: str, rows: int, per: int
+          ) -> Optional[NDArray[np.float64]]:
     """Field ``field`` of feasible profiles as a (D, rows, per) array (per = 3 or 9:
     (D, rows, 3, 3)); None if any lacks it."""
     arrays = [getattr(p, field) for p in profiles]
@@ -159,7 +164,7 @@ def stack(profiles: list, field: str, rows: int, per: int) -> Optional[NDArray[n
     return out[..., 0] if per == 3 else out
 
 
-def profile_to_msg(p: ProfileData):
+def profile_to_msg(p: ProfileData) -> Any:
     """The rclpy message of :class:`ProfileData`."""
     from dimopt_msgs.msg import TorqueProfile
     msg = TorqueProfile(run_id=p.run_id, candidate_id=int(p.candidate_id), path_id=p.path_id,

@@ -5,17 +5,22 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Optional
 
 import numpy as np
+from numpy.typing import ArrayLike
 from dimopt_msgs.msg import (EvaluatedDesign, OptimizationResult, OptimizationStatus,
                              PathResult)
 
 from .paths import time_to_msg
 
+if TYPE_CHECKING:
+    from ..core.search import SearchResult
+
 
 def status_msg(run_id: str, state: str, stage: str, iteration: int, evaluations: int,
-               best_links, best_objective: float, message: str = '', stamp: float = 0.0,
+               best_links: Optional[ArrayLike], best_objective: Optional[float],
+               message: str = '', stamp: float = 0.0,
                frame_id: str = '') -> OptimizationStatus:
     msg = OptimizationStatus(run_id=run_id, state=state, stage=stage, iteration=int(iteration),
                              evaluations=int(evaluations),
@@ -26,7 +31,7 @@ def status_msg(run_id: str, state: str, stage: str, iteration: int, evaluations:
     return msg
 
 
-def feedback_msg(feedback_type, status: tuple):
+def feedback_msg(feedback_type: Any, status: tuple[Any, ...]) -> Any:
     """The Optimize action's feedback from a status tuple (state, stage, rounds,
     evaluations, best links, best objective, message)."""
     _, stage, rounds, evaluations, links, value, _ = status
@@ -35,7 +40,8 @@ def feedback_msg(feedback_type, status: tuple):
                          np.asarray(links, dtype=float), best_objective=float(value or 0.0))
 
 
-def result_msg(run_id: str, result, outcome: str, message: str, counts: dict,
+def result_msg(run_id: str, result: Optional[SearchResult], outcome: str, message: str,
+               counts: dict[str, int],
                settings_json: str, task_json: str, urdf: str, started: float,
                finished: float, stamp: float, frame_id: str,
                recording: str = '') -> OptimizationResult:
@@ -77,9 +83,9 @@ def result_msg(run_id: str, result, outcome: str, message: str, counts: dict,
     return msg
 
 
-def result_from_msg(msg: OptimizationResult) -> dict:
+def result_from_msg(msg: OptimizationResult) -> dict[str, Any]:
     """The JSON fields of ``dimopt optimize`` (plus the graph's) from a result message."""
-    def floats(a) -> list:
+    def floats(a: Iterable[float]) -> list[float]:
         return [float(v) for v in a]
     return {'run_id': msg.run_id, 'success': msg.success, 'outcome': msg.outcome,
             'message': msg.message, 'links': floats(msg.links), 'ratio': msg.ratio,
@@ -109,11 +115,12 @@ def result_from_msg(msg: OptimizationResult) -> dict:
                          'feasible': h.feasible, 'stage': h.stage} for h in msg.history]}
 
 
-def _finite(values) -> list:
+def _finite(values: Iterable[float]) -> list[Optional[float]]:
     return [float(v) if math.isfinite(v) else None for v in values]
 
 
-def exact_cdr(msg, serialize, deserialize) -> bytes:
+def exact_cdr(msg: Any, serialize: Callable[[Any], bytes],
+              deserialize: Callable[[bytes, type], Any]) -> bytes:
     """The CDR bytes of ``msg`` without the padding rmw's serialisation may leave after its
     end (strict readers such as rosbags refuse more than 3 bytes of it; seen: 16): the
     shortest of the buffer less 4, 8, ... bytes that reads back as the same message."""
@@ -129,7 +136,7 @@ def exact_cdr(msg, serialize, deserialize) -> bytes:
     return data[:end]
 
 
-def same_message(a, b) -> bool:
+def same_message(a: Any, b: Any) -> bool:
     """Field-for-field equality of two messages, NaN equal to NaN (rclpy's == is not)."""
     if hasattr(a, 'get_fields_and_field_types'):
         return type(a) is type(b) and all(same_message(getattr(a, f), getattr(b, f))
@@ -142,7 +149,8 @@ def same_message(a, b) -> bool:
                                        if x.dtype.kind == 'f' else np.array_equal(x, y))
     if isinstance(a, float) and isinstance(b, float):
         return a == b or (a != a and b != b)
-    return a == b
+    equal: bool = a == b
+    return equal
 
 
 def first_line(text: Optional[str]) -> str:

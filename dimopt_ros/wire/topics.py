@@ -19,8 +19,10 @@ from visualization_msgs.msg import MarkerArray
 
 
 def _qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
-    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+    # rclpy's QoSProfile.__init__ takes untyped **kwargs
+    return QoSProfile(  # type: ignore[no-untyped-call]
+        depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+        durability=durability)
 
 
 # every profile is reliable and keep-last: a listener that stops taking costs itself

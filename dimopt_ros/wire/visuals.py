@@ -7,8 +7,10 @@ velocities, accelerations, effort = torque) that a joint_trajectory_controller c
 from __future__ import annotations
 
 import math
+from typing import Sequence, Union
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point, Quaternion
 from std_msgs.msg import ColorRGBA, String
@@ -20,16 +22,17 @@ from .joint_states import JOINT_NAMES
 from .paths import time_to_msg
 
 LINK_COLOURS = ((0.55, 0.55, 0.6), (0.2, 0.45, 0.8), (0.9, 0.5, 0.15))
+Vector = Union[Sequence[float], NDArray[np.float64]]      # x, y, z (or a1, a2, a3)
 
 
 def robot_description(urdf: str) -> String:
     return String(data=urdf)
 
 
-def _z_to(d) -> Quaternion:
+def _z_to(d: ArrayLike) -> Quaternion:
     """The rotation of z onto direction ``d``."""
     d = np.asarray(d, dtype=float)
-    d = d / max(np.linalg.norm(d), 1e-12)
+    d = d / max(float(np.linalg.norm(d)), 1e-12)
     axis = np.cross([0.0, 0.0, 1.0], d)
     s, c = np.linalg.norm(axis), float(d[2])
     if s < 1e-12:
@@ -40,12 +43,13 @@ def _z_to(d) -> Quaternion:
                       z=float(axis[2] * math.sin(half)), w=math.cos(half))
 
 
-def _pt(p) -> Point:
+def _pt(p: Vector) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def arm_markers(links, radius: float, times, q, positions, frame_id: str,
-                stamp: float = 0.0, poses: int = 5) -> MarkerArray:
+def arm_markers(links: Vector, radius: float, times: ArrayLike, q: ArrayLike,
+                positions: ArrayLike, frame_id: str, stamp: float = 0.0,
+                poses: int = 5) -> MarkerArray:
     """The arm at ``poses`` instants of its path (rows of ``q``), the path itself
     (``positions`` rows), and the reach limits."""
     out = MarkerArray()
@@ -55,7 +59,7 @@ def arm_markers(links, radius: float, times, q, positions, frame_id: str,
     pts = joint_positions(links, np.asarray(q)[picks])
     mid = 0
 
-    def marker(ns: str, kind: int, colour, alpha: float = 1.0) -> Marker:
+    def marker(ns: str, kind: int, colour: Sequence[float], alpha: float = 1.0) -> Marker:
         nonlocal mid
         mid += 1
         m = Marker(ns=ns, id=mid, type=kind, action=Marker.ADD)
@@ -94,8 +98,9 @@ def arm_markers(links, radius: float, times, q, positions, frame_id: str,
     return out
 
 
-def joint_trajectory(times, q, qd, qdd, tau, frame_id: str, stamp: float = 0.0
-                     ) -> JointTrajectory:
+def joint_trajectory(times: ArrayLike, q: NDArray[np.float64], qd: NDArray[np.float64],
+                     qdd: NDArray[np.float64], tau: NDArray[np.float64], frame_id: str,
+                     stamp: float = 0.0) -> JointTrajectory:
     """One point per instant (a knot's second row left out: a controller takes instants
     in increasing time)."""
     msg = JointTrajectory(joint_names=list(JOINT_NAMES))
