@@ -59,7 +59,9 @@ class Ports:
     log: Any                             # the node's logger
     now: Callable[[], float]             # [s] the node's clock
     exact: Callable                      # msg -> its CDR bytes (no padding)
-    visuals: Callable                    # (design, entries, material, stamp) -> {key: msg}
+    urdf: Callable                       # (design, material) -> its URDF
+    visuals: Callable                    # (design, entries, material, stamp, frame, urdf)
+    #                                      -> {key: msg, 'motion': [(t [s], msg)]}
 
 
 class RunSession:
@@ -245,22 +247,15 @@ class RunSession:
             self._record('status', self.ports.exact(msg))
 
     def _finish(self, result, message: str, outcome: str, entries: list, weights) -> None:
-        """The run's end: final status, visuals, result (published, recorded), the file
-        closed (the requester told once it is finished)."""
+        """The run's end: final status and result (published at once), then the visuals
+        of the optimum, the recording closed (the requester told once it is finished)."""
         ports, problem, ev = self.ports, self.problem, self.evaluator
         counts = dict(ev.counts) if ev else {}
         self._flush_status()
-        urdf, visuals = '', {}
-        if result is not None:
-            try:
-                visuals = ports.visuals(result.links, entries, self.cfg.material,
-                                        ports.now(), self.frame_id)
-                urdf = visuals['robot_description'].data
-            except DimoptError as e:
-                ports.log.warning(f'run {self.run_id}: no visuals: {e}')
         early = self.recorder.error if self.recorder is not None else None
         if early and result is not None:
             result, message, outcome = None, f'run failed: {early}', 'failed'
+        urdf = ports.urdf(result.links, self.cfg.material) if result is not None else ''
         best = problem.best() if problem is not None else None
         self._status = (outcome, 'final', problem.batches if problem else 0,
                         problem.evaluations if problem else 0,
@@ -272,15 +267,29 @@ class RunSession:
                          self.started, time.time(), ports.now(), self.frame_id,
                          self.recorder.path if self.recorder is not None else '')
         ports.publish['result'](msg)
-        for key, vmsg in visuals.items():
-            ports.publish[key](vmsg)
         ports.log.info(f'run {self.run_id} ({self.cfg.search.method} on '
                        f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
+        visuals: dict = {}
+        if result is not None:            # after the result: nobody waits for them
+            try:
+                visuals = ports.visuals(result.links, entries, self.cfg.material,
+                                        ports.now(), self.frame_id, urdf)
+            except DimoptError as e:
+                ports.log.warning(f'run {self.run_id}: no visuals: {e}')
+        motion = visuals.pop('motion', [])
+        for key, vmsg in visuals.items():
+            ports.publish[key](vmsg)
         if self.recorder is None:
             self.job.on_done(msg)
             return
         for key, vmsg in visuals.items():
             self._record(key, ports.exact(vmsg))
+        if motion:                        # the arm moving, at its path's times from now
+            topic, type_name, qos = ports.topics['motion']
+            now = time.time_ns()
+            for t, frame in motion:
+                self.recorder.record(topic, type_name, qos, ports.exact(frame),
+                                     now + int(t * 1e9))
         if result is not None and self.cfg.loop.record_joint_states == 'best':
             self._record_best_stream(result.links, entries[0])
         self._record('result', ports.exact(msg))

@@ -7,7 +7,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 from dimopt_msgs.action import Optimize
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -222,16 +222,24 @@ def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tupl
         time.sleep(0.1)
 
 
-def design_visuals(links, entries: list, material, stamp: float, frame_id: str) -> dict:
-    """robot_description, markers and joint trajectory of design ``links`` on the task's
-    first path (by the in-process model)."""
+def design_urdf(links: Any, material: Any) -> str:
+    """The design as a URDF (what the result carries)."""
     from ..core.urdf import arm_urdf
+    return arm_urdf(links, material)
+
+
+def design_visuals(links: Any, entries: list, material: Any, stamp: float, frame_id: str,
+                   urdf: str) -> dict:
+    """robot_description, markers, joint trajectory and the arm's motion (frames to
+    record) of design ``links`` on the task's first path, by the in-process model."""
     path = entries[0].path
     ev = evaluate(path, links, material)
     if not ev.feasible[0]:
         raise DimoptError(f'the design cannot follow {entries[0].path_id}: {ev.reasons[0]}')
-    return {'robot_description': visuals.robot_description(arm_urdf(links, material)),
+    return {'robot_description': visuals.robot_description(urdf),
             'markers': visuals.arm_markers(links, material.radius, path.times, ev.q[0],
                                            path.positions, frame_id, stamp),
             'trajectory': visuals.joint_trajectory(path.times, ev.q[0], ev.qd[0], ev.qdd[0],
-                                                   ev.tau[0], frame_id, stamp)}
+                                                   ev.tau[0], frame_id, stamp),
+            'motion': visuals.arm_motion(links, material.radius, path.times, ev.q[0],
+                                         frame_id, stamp)}

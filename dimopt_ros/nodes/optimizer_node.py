@@ -34,7 +34,7 @@ from ..wire.codec import codec
 from ..wire.results import result_msg
 from .lane import Lane
 from .main import run_node
-from .optimizer_io import (GoalServer, PathIntake, Worker, design_visuals, exact,
+from .optimizer_io import (GoalServer, PathIntake, Worker, design_urdf, design_visuals, exact,
                            trajectory_paths)
 from .params import accept, declare_settings, refuse, values
 
@@ -42,7 +42,7 @@ CLASSES = (SearchSettings, Material, LoopSettings)
 RECORDED = {'path': T.PATH, 'candidates': T.CANDIDATES, 'profiles': T.PROFILES,
             'joint_states': T.JOINT_STATES, 'status': T.STATUS, 'result': T.RESULT,
             'robot_description': T.ROBOT_DESCRIPTION, 'markers': T.MARKERS,
-            'trajectory': T.TRAJECTORY}
+            'trajectory': T.TRAJECTORY, 'motion': T.ARM_MOTION}
 
 
 class OptimizerNode(Node):
@@ -69,7 +69,7 @@ class OptimizerNode(Node):
             self._ping, self.intake.book,
             lambda timeout: trajectory_paths(self, self._client, timeout), self._recorders,
             self.get_logger(), lambda: self.get_clock().now().nanoseconds * 1e-9,
-            exact, design_visuals)
+            exact, design_urdf, design_visuals)
         self.worker = Worker(self, ports, loop['max_queue'], self._refused)
         self._lane = Lane(self, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
                           self._on_profiles, loop['hot_path_thread'])

@@ -65,5 +65,6 @@ RUN_TOPICS = (STATUS, RESULT, RUN_REQUEST)
 ROBOT_DESCRIPTION = Topic('dimopt/robot_description', String, LATCHED_QOS)
 MARKERS = Topic('dimopt/arm_markers', MarkerArray, LATCHED_QOS)
 TRAJECTORY = Topic('dimopt/joint_trajectory', JointTrajectory, LATCHED_QOS)
-VISUAL_TOPICS = (ROBOT_DESCRIPTION, MARKERS, TRAJECTORY)
+ARM_MOTION = Topic('dimopt/arm_motion', MarkerArray, WORK_QOS)     # recorded only
+VISUAL_TOPICS = (ROBOT_DESCRIPTION, MARKERS, TRAJECTORY, ARM_MOTION)
 ACTION = 'dimopt/optimize'               # dimopt_msgs/action/Optimize

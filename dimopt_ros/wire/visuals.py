@@ -47,54 +47,83 @@ def _pt(p: Vector) -> Point:
     return Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
 
-def arm_markers(links: Vector, radius: float, times: ArrayLike, q: ArrayLike,
-                positions: ArrayLike, frame_id: str, stamp: float = 0.0,
-                poses: int = 5) -> MarkerArray:
-    """The arm at ``poses`` instants of its path (rows of ``q``), the path itself
-    (``positions`` rows), and the reach limits."""
-    out = MarkerArray()
-    header_stamp = time_to_msg(stamp)
-    n = np.asarray(q).shape[0]
-    picks = sorted({int(round(k)) for k in np.linspace(0, n - 1, max(1, poses))})
-    pts = joint_positions(links, np.asarray(q)[picks])
-    mid = 0
+MAX_POINTS = 1000     # points of a line strip or a trajectory at most (a long path is thinned)
 
-    def marker(ns: str, kind: int, colour: Sequence[float], alpha: float = 1.0) -> Marker:
-        nonlocal mid
-        mid += 1
-        m = Marker(ns=ns, id=mid, type=kind, action=Marker.ADD)
-        m.header.frame_id, m.header.stamp = frame_id, header_stamp
+
+def instants(times: ArrayLike, most: int = MAX_POINTS) -> NDArray[np.intp]:
+    """Rows of distinct instants (a knot's second row left out), at most ``most`` of them,
+    evenly spread with both ends kept."""
+    t = np.asarray(times, dtype=float)
+    rows = np.flatnonzero(np.concatenate([[True], np.diff(t) > 0]))
+    if rows.size > most:
+        rows = rows[np.unique(np.linspace(0, rows.size - 1, most).round().astype(int))]
+    return rows
+
+
+class _Markers:
+    """Markers of one array, numbered in order, in one frame and stamp."""
+
+    def __init__(self, frame_id: str, stamp: float) -> None:
+        self.out, self.frame_id, self.stamp = MarkerArray(), frame_id, time_to_msg(stamp)
+
+    def add(self, ns: str, kind: int, colour: Sequence[float], alpha: float = 1.0) -> Marker:
+        m = Marker(ns=ns, id=len(self.out.markers) + 1, type=kind, action=Marker.ADD)
+        m.header.frame_id, m.header.stamp = self.frame_id, self.stamp
         m.color = ColorRGBA(r=float(colour[0]), g=float(colour[1]), b=float(colour[2]),
                             a=float(alpha))
         m.pose.orientation.w = 1.0
+        self.out.markers.append(m)
         return m
 
-    for k, p in enumerate(pts):
-        alpha = 0.35 + 0.65 * (k + 1) / len(pts)
+    def arm(self, points: NDArray[np.float64], radius: float, alpha: float = 1.0) -> None:
+        """Links 1-3 as cylinders and the joints and tool point as spheres: ``points`` the
+        base, joint 2, joint 3 and tool point (4, 3)."""
         for j in range(3):
-            a, b = p[j], p[j + 1]
-            m = marker(f'link{j + 1}', Marker.CYLINDER, LINK_COLOURS[j], alpha)
+            a, b = points[j], points[j + 1]
+            m = self.add(f'link{j + 1}', Marker.CYLINDER, LINK_COLOURS[j], alpha)
             m.pose.position = _pt(0.5 * (a + b))
             m.pose.orientation = _z_to(b - a)
             m.scale.x = m.scale.y = 2.0 * radius
             m.scale.z = float(np.linalg.norm(b - a))
-            out.markers.append(m)
         for j in range(1, 4):
-            m = marker('joints', Marker.SPHERE, (0.15, 0.15, 0.15), alpha)
-            m.pose.position = _pt(p[j])
+            m = self.add('joints', Marker.SPHERE, (0.15, 0.15, 0.15), alpha)
+            m.pose.position = _pt(points[j])
             m.scale.x = m.scale.y = m.scale.z = 3.0 * radius
-            out.markers.append(m)
-    line = marker('path', Marker.LINE_STRIP, (0.1, 0.7, 0.2))
+
+
+def arm_markers(links: Vector, radius: float, times: ArrayLike, q: ArrayLike,
+                positions: ArrayLike, frame_id: str, stamp: float = 0.0,
+                poses: int = 5) -> MarkerArray:
+    """The arm at ``poses`` instants of its path (rows of ``q``), the path itself
+    (``positions``, at most :data:`MAX_POINTS`), and the reach limits."""
+    out = _Markers(frame_id, stamp)
+    rows = instants(times, poses)
+    pts = joint_positions(links, np.asarray(q)[rows])
+    for k, p in enumerate(pts):
+        out.arm(p, radius, 0.35 + 0.65 * (k + 1) / len(pts))
+    line = out.add('path', Marker.LINE_STRIP, (0.1, 0.7, 0.2))
     line.scale.x = 0.5 * radius
-    line.points = [_pt(p) for p in np.asarray(positions)]
-    out.markers.append(line)
+    line.points = [_pt(p) for p in np.asarray(positions)[instants(times)]]
     a1, a2, a3 = (float(v) for v in links)
     for ns, r, colour in (('reach_outer', a2 + a3, (0.2, 0.6, 1.0)),
                           ('reach_inner', abs(a2 - a3), (1.0, 0.3, 0.3))):
-        m = marker(ns, Marker.SPHERE, colour, 0.08)
+        m = out.add(ns, Marker.SPHERE, colour, 0.08)
         m.pose.position = Point(x=0.0, y=0.0, z=a1)
         m.scale.x = m.scale.y = m.scale.z = 2.0 * max(r, 1e-3)
-        out.markers.append(m)
+    return out.out
+
+
+def arm_motion(links: Vector, radius: float, times: ArrayLike, q: ArrayLike, frame_id: str,
+               stamp: float = 0.0, frames: int = 30) -> list[tuple[float, MarkerArray]]:
+    """The arm moving along its path: ``(time from the start [s], MarkerArray)`` of at most
+    ``frames`` instants, to be recorded at those times (a player animates it)."""
+    t = np.asarray(times, dtype=float)
+    rows = instants(t, frames)
+    out = []
+    for k, p in zip(rows, joint_positions(links, np.asarray(q)[rows])):
+        frame = _Markers(frame_id, stamp + float(t[k]))
+        frame.arm(p, radius)
+        out.append((float(t[k]), frame.out))
     return out
 
 
@@ -102,12 +131,11 @@ def joint_trajectory(times: ArrayLike, q: NDArray[np.float64], qd: NDArray[np.fl
                      qdd: NDArray[np.float64], tau: NDArray[np.float64], frame_id: str,
                      stamp: float = 0.0) -> JointTrajectory:
     """One point per instant (a knot's second row left out: a controller takes instants
-    in increasing time)."""
+    in increasing time), at most :data:`MAX_POINTS` (a controller interpolates)."""
     msg = JointTrajectory(joint_names=list(JOINT_NAMES))
     msg.header.frame_id, msg.header.stamp = frame_id, time_to_msg(stamp)
     t = np.asarray(times, dtype=float)
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    for k in np.flatnonzero(keep):
+    for k in instants(t):
         sec = int(math.floor(t[k]))
         msg.points.append(JointTrajectoryPoint(
             positions=np.asarray(q[k], dtype=float), velocities=np.asarray(qd[k], dtype=float),
