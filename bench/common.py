@@ -110,24 +110,12 @@ class Loop:
     def __init__(self, ros: 'Ros', tag: str, log_root: Path, trajectory: dict,
                  optimizer: dict, dynamics: int = 1, dynamics_params: Optional[dict] = None,
                  env: Optional[dict] = None) -> None:
-        from dimopt_ros.graph import Graph, loop_specs, ros_args, spawn, executable
+        from dimopt_ros.graph import Graph, loop_specs
         self.tag, self.ros = tag, ros
         self.namespace = f'/bench_{os.getpid()}_{tag.replace("-", "_")}'
         specs = loop_specs(trajectory, dict(optimizer, min_evaluators=dynamics), dynamics,
                            dynamics_params)
-        self.graph = Graph(specs, log_root / tag, self.namespace)
-        if env:
-            full = dict(os.environ, **env)
-            graph = self.graph
-
-            def start(spec):        # Graph.start with an environment of its own
-                graph.log_dir.mkdir(parents=True, exist_ok=True)
-                p = spawn([executable(spec.exe)] + ros_args(spec.name, spec.params,
-                                                            graph.namespace),
-                          graph.log_dir / f'{spec.name}.log', env=full)
-                graph.procs[spec.name] = p
-                return p
-            self.graph.start = start
+        self.graph = Graph(specs, log_root / tag, self.namespace, env)
         self.graph.__enter__()
         self._client: Optional[Client] = None
         self._path_ids: list = []

@@ -54,7 +54,7 @@ def ros_args(node_name: str, params: dict, namespace: str = '') -> list[str]:
     return out
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child, before exec: SIGTERM when the parent ends (Linux)."""
     try:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -70,7 +70,7 @@ def spawn(args: list, log_path: Optional[Path] = None, env: Optional[dict] = Non
         return subprocess.Popen(args, stdout=log if log is not None else stdout,
                                 stderr=subprocess.STDOUT if log is not None else None,
                                 stdin=subprocess.DEVNULL, env=env,
-                                preexec_fn=_die_with_parent if sys.platform == 'linux'
+                                preexec_fn=die_with_parent if sys.platform == 'linux'
                                 else None)
     finally:
         if log is not None:
@@ -112,14 +112,17 @@ def loop_specs(trajectory: dict, optimizer: dict, dynamics: int,
 class Graph:
     """Node processes; a context manager that always stops them."""
 
-    def __init__(self, specs: list, log_dir: Path, namespace: str = '') -> None:
+    def __init__(self, specs: list, log_dir: Path, namespace: str = '',
+                 env: Optional[dict] = None) -> None:
+        """``env``: variables added to this process's environment for the nodes."""
         self.specs, self.log_dir, self.namespace = specs, Path(log_dir), namespace
+        self.env = dict(os.environ, **env) if env else None
         self.procs: dict = {}
 
     def start(self, spec: NodeSpec) -> subprocess.Popen:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         p = spawn([executable(spec.exe)] + ros_args(spec.name, spec.params, self.namespace),
-                  self.log_dir / f'{spec.name}.log')
+                  self.log_dir / f'{spec.name}.log', env=self.env)
         self.procs[spec.name] = p
         return p
 

@@ -84,19 +84,23 @@ class Rogue:
 
     def _on(self, data: bytes) -> None:
         c = CdrCodec.read_candidate(data)
-        if c.run_id.endswith('#ping') and self.mode not in ('liar', 'nan'):
+        if c.run_id.endswith('#ping') and self.mode not in ('liar', 'nan', 'flat'):
             return
         if self.mode == 'nan' and c.evaluator != self.name:
             return
         rows = 102
         tau = np.zeros((rows, 3))
-        if self.mode == 'liar':          # consistent but wrong: torques of another model
+        if self.mode in ('liar', 'flat'):
+            # liar: consistent but wrong, torques of another model; flat: the right
+            # torques and objective, a zero gradient (the search stops where it is)
             from dimopt_ros.core.score import evaluate_rows
             ev, s = evaluate_rows(make_path(SPEC), c.link_lengths[None, :],
-                                  Material(gravity=20.0), c.want.objective, c.want.gradient)
+                                  Material(gravity=20.0 if self.mode == 'liar' else 0.0),
+                                  c.want.objective, c.want.gradient)
+            grad = None if s.gradient is None else s.gradient[0]
             p = answer(c, self.name, rows, ev.tau[0], s.value[0],
-                       None if s.gradient is None else s.gradient[0], s.peak[0],
-                       bool(s.feasible[0]), s.reasons[0])
+                       None if grad is None else (grad if self.mode == 'liar' else 0 * grad),
+                       s.peak[0], bool(s.feasible[0]), s.reasons[0])
         elif self.mode == 'forge':
             p = answer(c, c.evaluator or self.name, rows, tau, 0.0, [0.0, 0.0, 0.0],
                        [0, 0, 0], True)
@@ -178,6 +182,22 @@ def test_12_a_node_of_another_model_fails_the_final_check_unless_told(procs, ros
     Rogue(ros, 'liar', 'liar')
     out = client.optimize(run_id='liar-run')
     assert not out['success'] and 'in-process model' in out['message'], out['message']
+
+
+def test_12_a_forged_gradient_fails_the_check_of_the_optimum(procs, ros):
+    """The only evaluator answers the right torques and objective but a zero gradient:
+    the search stops where it is, on false first-order conditions; the local search of
+    the final check (verify:=optimum, the default) finds better, and the run fails; with
+    verify:=value (the objective only) it succeeds."""
+    procs.start('trajectory_node', 'trajectory_node', **CASE)
+    procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
+    client = Client(ros)
+    Rogue(ros, 'flat', 'flat')
+    out = client.optimize(run_id='flat-run')
+    assert not out['success'] and 'finds a better design' in out['message'], out['message']
+    assert all(r.successful for r in client.set_params('optimizer_node', verify='value'))
+    out = client.optimize(run_id='flat-run-value')
+    assert out['success'], out['message']
 
 
 def test_12_a_faulty_node_is_avoided_like_a_silent_one(procs, ros):
@@ -303,7 +323,7 @@ def test_a_killed_optimiser_leaves_a_complete_recording(procs, ros, sig):
     assert bag.run_metadata()['outcome'] == 'interrupted'
     assert len(bag.ending('candidates')) >= 10 and bag.ending('dimopt/path')
     if sig == signal.SIGTERM:
-        assert victim.returncode == 0
+        assert victim.returncode == 0, procs.log('optimizer_node')[-3000:]
 
 
 def test_node_names_of_the_namespace_are_unique():

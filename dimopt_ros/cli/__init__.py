@@ -11,6 +11,7 @@ import sys
 from typing import Optional, Sequence
 
 from ..core.errors import DimoptError, InvalidParameterError
+from ..core.memory import tune_allocator_unless_disabled
 from . import bags, compute, graph, study
 from .args import Parser, UsageError, named
 
@@ -25,6 +26,7 @@ def build_parser() -> Parser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    tune_allocator_unless_disabled()
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

@@ -26,9 +26,6 @@ from .trajectory import Path
 from .validate import choice
 
 BACKENDS = ('numpy', 'pinocchio')
-# TEMPORARY (moved to the entry points once the search helper's benchmarks are done)
-from .memory import tune_allocator_unless_disabled  # noqa: E402
-ALLOCATOR_TUNED = tune_allocator_unless_disabled()
 
 
 @dataclass(frozen=True)

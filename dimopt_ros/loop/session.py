@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import json
 import threading
-from dataclasses import replace
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, Callable, Optional
 
 import numpy as np
@@ -60,8 +59,8 @@ class Ports:
     now: Callable[[], float]             # [s] the node's clock
     exact: Callable                      # msg -> its CDR bytes (no padding)
     urdf: Callable                       # (design, material) -> its URDF
-    visuals: Callable                    # (design, entries, material, stamp, frame, urdf)
-    #                                      -> {key: msg, 'motion': [(t [s], msg)]}
+    visuals: Callable                    # (design, entries, material, stamp, frame, urdf,
+    #                                      motion) -> {key: msg, 'motion': [(t [s], CDR)]}
 
 
 class RunSession:
@@ -269,27 +268,18 @@ class RunSession:
         ports.publish['result'](msg)
         ports.log.info(f'run {self.run_id} ({self.cfg.search.method} on '
                        f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
-        visuals: dict = {}
-        if result is not None:            # after the result: nobody waits for them
-            try:
-                visuals = ports.visuals(result.links, entries, self.cfg.material,
-                                        ports.now(), self.frame_id, urdf)
-            except DimoptError as e:
-                ports.log.warning(f'run {self.run_id}: no visuals: {e}')
-        motion = visuals.pop('motion', [])
-        for key, vmsg in visuals.items():
-            ports.publish[key](vmsg)
-        if self.recorder is None:
+        if self.recorder is None:         # the requester is told now; the visuals follow
             self.job.on_done(msg)
+            self._visuals(result, entries, urdf)
             return
-        for key, vmsg in visuals.items():
+        shown = self._visuals(result, entries, urdf)
+        motion = shown.pop('motion', [])
+        for key, vmsg in shown.items():
             self._record(key, ports.exact(vmsg))
-        if motion:                        # the arm moving, at its path's times from now
-            topic, type_name, qos = ports.topics['motion']
-            now = time.time_ns()
-            for t, frame in motion:
-                self.recorder.record(topic, type_name, qos, ports.exact(frame),
-                                     now + int(t * 1e9))
+        topic, type_name, qos = ports.topics['motion']
+        now = time.time_ns()
+        for t, frame in motion:           # the arm moving, at its path's times from now
+            self.recorder.record(topic, type_name, qos, frame, now + int(t * 1e9))
         if result is not None and self.cfg.loop.record_joint_states == 'best':
             self._record_best_stream(result.links, entries[0])
         self._record('result', ports.exact(msg))
@@ -301,6 +291,22 @@ class RunSession:
             'evaluations_per_node': counts,
             'ignored_profiles': dict(ev.ignored) if ev else {}},
             lambda error: self._recorded(error, msg, self.job.on_done))
+
+    def _visuals(self, result, entries: list, urdf: str) -> dict:
+        """The optimum's visuals, published (after the result: nobody waits for them), and
+        returned with the arm's motion (CDR frames) when recording."""
+        if result is None:
+            return {}
+        try:
+            out = self.ports.visuals(result.links, entries, self.cfg.material, self.ports.now(),
+                                     self.frame_id, urdf, self.recorder is not None)
+        except DimoptError as e:
+            self.ports.log.warning(f'run {self.run_id}: no visuals: {e}')
+            return {}
+        for key, vmsg in out.items():
+            if key != 'motion':
+                self.ports.publish[key](vmsg)
+        return out
 
     def _record_best_stream(self, links, entry) -> None:
         """``record_joint_states:=best``: the joint-state stream of the optimum only (on

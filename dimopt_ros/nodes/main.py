@@ -21,6 +21,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, \
 from rclpy.node import Node
 
 from ..core.errors import DimoptError
+from ..core.memory import tune_allocator_unless_disabled
 
 # [s] the longest the executor waits before it looks whether the context is shut down
 # (Executor.spin() waits with no timeout and was seen to miss a SIGTERM's shutdown)
@@ -35,6 +36,7 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
         print(f'usage: ros2 run dimopt_ros {name} [--ros-args -p NAME:=VALUE ...]\n')
         print(doc.strip())
         return 0
+    tune_allocator_unless_disabled()
     use_dds_profile()
     rclpy.init(args=argv)
     node = None
@@ -44,7 +46,12 @@ def run_node(name: str, make: Callable[[], Node], doc: str,
             MultiThreadedExecutor(num_threads=threads)
         executor.add_node(node)
         while rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_LOOK)
+            try:
+                executor.spin_once(timeout_sec=SPIN_LOOK)
+            except Exception:
+                if node.context.ok():
+                    raise
+                break       # a callback cut short by the shutdown (SIGTERM): it is that
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (DimoptError, ParameterException, NameValidationException) as e:

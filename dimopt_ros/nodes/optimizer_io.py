@@ -229,17 +229,21 @@ def design_urdf(links: Any, material: Any) -> str:
 
 
 def design_visuals(links: Any, entries: list, material: Any, stamp: float, frame_id: str,
-                   urdf: str) -> dict:
-    """robot_description, markers, joint trajectory and the arm's motion (frames to
-    record) of design ``links`` on the task's first path, by the in-process model."""
+                   urdf: str, motion: bool) -> dict:
+    """robot_description, markers, joint trajectory and, if ``motion``, the arm's motion
+    (frames to record, encoded) of design ``links`` on the task's first path, by the
+    in-process model."""
     path = entries[0].path
     ev = evaluate(path, links, material)
     if not ev.feasible[0]:
         raise DimoptError(f'the design cannot follow {entries[0].path_id}: {ev.reasons[0]}')
-    return {'robot_description': visuals.robot_description(urdf),
-            'markers': visuals.arm_markers(links, material.radius, path.times, ev.q[0],
-                                           path.positions, frame_id, stamp),
-            'trajectory': visuals.joint_trajectory(path.times, ev.q[0], ev.qd[0], ev.qdd[0],
-                                                   ev.tau[0], frame_id, stamp),
-            'motion': visuals.arm_motion(links, material.radius, path.times, ev.q[0],
-                                         frame_id, stamp)}
+    out: dict = {
+        'robot_description': visuals.robot_description(urdf),
+        'markers': visuals.arm_markers(links, material.radius, path.times, ev.q[0],
+                                       path.positions, frame_id, stamp),
+        'trajectory': visuals.joint_trajectory(path.times, ev.q[0], ev.qd[0], ev.qdd[0],
+                                               ev.tau[0], frame_id, stamp)}
+    if motion:
+        out['motion'] = visuals.arm_motion(links, material.radius, path.times, ev.q[0],
+                                           frame_id, exact, stamp)
+    return out

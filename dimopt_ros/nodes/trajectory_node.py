@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import sys
 import uuid
-from typing import cast
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -20,7 +19,7 @@ from rclpy.parameter import Parameter
 
 from ..core.errors import DimoptError
 from ..core.kinematics import path_geometry
-from ..core.trajectory import PathSpec, make_path
+from ..core.trajectory import make_path
 from ..loop.config import TrajectorySettings
 from ..wire import topics
 from ..wire.paths import path_to_msg, path_to_nav
@@ -35,10 +34,7 @@ def task_paths(settings: TrajectorySettings, task_file: str) -> list:
     """``[(path, weight)]`` of the parameters, or of the task file."""
     if task_file:
         from ..core.task import load_task
-        loaded = load_task(task_file)
-        # a task file's paths are PathSpecs
-        return [(make_path(cast(PathSpec, p.spec)) if hasattr(p, 'spec') else p, p.weight)
-                for p in loaded.task.paths]
+        return [(p.path, p.weight) for p in load_task(task_file).task.paths]
     return [(make_path(settings.spec()), 1.0)]
 
 

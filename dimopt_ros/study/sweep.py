@@ -20,7 +20,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Optional
 
 from ..core.errors import DimoptError
-from ..graph import _die_with_parent
+from ..core.memory import tune_allocator_unless_disabled
+from ..graph import die_with_parent
 from .presets import StudyCase
 
 MAX_JOBS = 64
@@ -131,7 +132,8 @@ class Progress:
 
 def _worker_start() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # workers: the parent decides
-    _die_with_parent()                             # and they end with it
+    tune_allocator_unless_disabled()               # (a worker may be spawned, not forked)
+    die_with_parent()                             # and they end with it
 
 
 class _Interrupt:

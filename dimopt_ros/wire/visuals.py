@@ -7,11 +7,11 @@ velocities, accelerations, effort = torque) that a joint_trajectory_controller c
 from __future__ import annotations
 
 import math
-from typing import Sequence, Union
+from typing import Callable, Sequence, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Quaternion
 from std_msgs.msg import ColorRGBA, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -90,6 +90,19 @@ class _Markers:
             m.pose.position = _pt(points[j])
             m.scale.x = m.scale.y = m.scale.z = 3.0 * radius
 
+    def pose_arm(self, points: NDArray[np.float64], stamp: Time) -> None:
+        """The markers of :meth:`arm` (the only ones) posed at ``points``, stamped anew."""
+        links, joints = self.out.markers[:3], self.out.markers[3:]
+        for j, m in enumerate(links):
+            a, b = points[j], points[j + 1]
+            m.header.stamp = stamp
+            m.pose.position = _pt(0.5 * (a + b))
+            m.pose.orientation = _z_to(b - a)
+            m.scale.z = float(np.linalg.norm(b - a))
+        for j, m in enumerate(joints, start=1):
+            m.header.stamp = stamp
+            m.pose.position = _pt(points[j])
+
 
 def arm_markers(links: Vector, radius: float, times: ArrayLike, q: ArrayLike,
                 positions: ArrayLike, frame_id: str, stamp: float = 0.0,
@@ -114,16 +127,23 @@ def arm_markers(links: Vector, radius: float, times: ArrayLike, q: ArrayLike,
 
 
 def arm_motion(links: Vector, radius: float, times: ArrayLike, q: ArrayLike, frame_id: str,
-               stamp: float = 0.0, frames: int = 30) -> list[tuple[float, MarkerArray]]:
-    """The arm moving along its path: ``(time from the start [s], MarkerArray)`` of at most
-    ``frames`` instants, to be recorded at those times (a player animates it)."""
+               encode: Callable[[MarkerArray], bytes], stamp: float = 0.0,
+               frames: int = 30) -> list[tuple[float, bytes]]:
+    """The arm moving along its path: ``(time from the start [s], MarkerArray encoded by
+    ``encode``)`` of at most ``frames`` instants, to be recorded at those times (a player
+    animates it). One message is posed anew for each frame and encoded at once: building
+    a MarkerArray costs ten times more than posing one."""
     t = np.asarray(times, dtype=float)
     rows = instants(t, frames)
+    frame = _Markers(frame_id, stamp)
     out = []
     for k, p in zip(rows, joint_positions(links, np.asarray(q)[rows])):
-        frame = _Markers(frame_id, stamp + float(t[k]))
-        frame.arm(p, radius)
-        out.append((float(t[k]), frame.out))
+        if frame.out.markers:
+            frame.pose_arm(p, time_to_msg(stamp + float(t[k])))
+        else:
+            frame.stamp = time_to_msg(stamp + float(t[k]))
+            frame.arm(p, radius)
+        out.append((float(t[k]), encode(frame.out)))
     return out
 
 
