@@ -400,7 +400,8 @@ class LocalSearch:
     def _on_profiles(self, batch: list) -> None:
         for data in batch:
             p = self.codec.read_profile(data)
-            if not self.handshake.on_profile(p.run_id, p.evaluator) and \
+            if not self.handshake.on_profile(p.run_id, p.evaluator, p.candidate_id,
+                                             p.reason) and \
                     self.evaluator is not None:
                 self.evaluator.on_profile(p)
 
@@ -412,7 +413,8 @@ class LocalSearch:
         want = len(self.loop.graph.procs) - 2
         nodes = self.handshake.wait(run_id, 30.0, self.nodes,
                                     lambda: self.lane.sub.get_publisher_count() > 0,
-                                    self.pub.publish, at_least=want)
+                                    self.pub.publish, at_least=want,
+                                    paths=[(self.loop.path_ids[0], self.digest)])
         if nodes is None:
             raise RuntimeError(f'{self.loop.namespace}: no dynamics node answered the ping')
         self.evaluator = GraphEvaluator(run_id, [(self.loop.path_ids[0], self.digest,

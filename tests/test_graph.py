@@ -161,3 +161,31 @@ def test_a_long_path_in_small_memory_through_the_graph(procs, ros):
     import os
     size = os.path.getsize(out['recording'])
     assert size / out['evaluations'] < 0.4e6 * 2          # ~ torques only: 0.48 MB raw
+
+
+def test_a_dynamics_node_is_ready_only_once_it_holds_the_runs_path(procs, ros):
+    """The handshake's ping names the run's path: a node that does not hold it yet answers
+    with that reason (not 'ping'), and 'ping' once the path has come."""
+    from dimopt_ros.wire import topics as T
+    from dimopt_ros.wire.candidates import candidate_cdr
+    from dimopt_ros.wire.codec import CdrCodec
+    from dimopt_ros.wire.paths import path_digest, path_to_msg
+    procs.start('dynamics_node', 'dyn')
+    node = ros.node('pinger')
+    answers: list = []
+    node.create_subscription(T.PROFILES.type, T.PROFILES.name,
+                             lambda data: answers.append(CdrCodec.read_profile(data)),
+                             T.PROFILES.qos, raw=True)
+    pub = node.create_publisher(T.CANDIDATES.type, T.CANDIDATES.name, T.CANDIDATES.qos)
+    path = make_path(SPEC)
+    dyn = f'{ros.ns}/dyn'
+
+    def ping():
+        pub.publish(candidate_cdr('r1#ping', 0, [1.0, 1.0, 1.0], Material(), 'line',
+                                  path_digest(path), evaluator=dyn))
+    ros.resend_until(ping, lambda: answers, 'an answer to the ping')
+    assert not answers[0].feasible and answers[0].reason == "unknown path 'line'"
+    paths = node.create_publisher(T.PATH.type, T.PATH.name, T.PATH.qos)
+    paths.publish(path_to_msg(path, 'line'))
+    ros.resend_until(ping, lambda: answers[-1].reason == 'ping', 'the ping answered ready')
+    assert answers[-1].evaluator == dyn and answers[-1].candidate_id == 0

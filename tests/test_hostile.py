@@ -22,7 +22,7 @@ from dimopt_ros.wire import topics as T
 from dimopt_ros.wire.codec import CdrCodec
 from dimopt_ros.wire.goals import run_settings
 from dimopt_ros.wire.paths import path_to_msg
-from dimopt_ros.wire.profiles import answer, profile_cdr
+from dimopt_ros.wire.profiles import answer, infeasible, profile_cdr
 
 COUNT = itertools.count()
 SPEC = PathSpec(tuple(CASE['start']), tuple(CASE['goal']), duration=1.0, samples=101)
@@ -84,7 +84,9 @@ class Rogue:
 
     def _on(self, data: bytes) -> None:
         c = CdrCodec.read_candidate(data)
-        if c.run_id.endswith('#ping') and self.mode not in ('liar', 'nan', 'flat'):
+        if c.run_id.endswith('#ping'):          # ready, as a dynamics node would say
+            if self.mode in ('liar', 'nan', 'flat') and c.evaluator == self.name:
+                self.pub.publish(profile_cdr(infeasible(c, self.name, 'ping')))
             return
         if self.mode == 'nan' and c.evaluator != self.name:
             return
@@ -108,7 +110,7 @@ class Rogue:
             p = answer(c, self.name, rows, tau, 0.0, [0.0, 0.0, 0.0], [0, 0, 0], True)
         elif self.mode == 'nan':         # to what it is sent: NaN torques
             p = answer(c, self.name, rows, np.full((rows, 3), math.nan), 0.0, None,
-                       [0, 0, 0], not c.run_id.endswith('#ping'))
+                       [0, 0, 0], True)
         elif self.mode == 'malformed':   # the run's id, the right node, wrong sizes
             p = answer(c, c.evaluator, rows, np.zeros((7, 3)), 0.0, [0.0, 0.0], [0, 0, 0],
                        True)

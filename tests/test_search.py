@@ -14,7 +14,8 @@ from dimopt_ros.core.errors import (DimoptError, InfeasibleError, InvalidParamet
                                     PathThroughAxisError, UnreachableError)
 from dimopt_ros.core.evaluate import Material, evaluate
 from dimopt_ros.core.score import InProcessEvaluator, Request
-from dimopt_ros.core.search import Problem, SearchSettings, optimize, slsqp, slsqp_together
+from dimopt_ros.core.search import (Problem, SearchSettings, descent_gap, optimize, slsqp,
+                                    slsqp_together)
 from dimopt_ros.core.task import Task, TaskPath
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.study.presets import paper
@@ -130,6 +131,28 @@ def test_without_jacobians_finite_differences_reach_the_same_optimum(k):
     assert fd.gradient == 'finite differences' and exact.gradient == 'exact'
     assert fd.evaluations <= 150 and fd.converged
     assert fd.objective == pytest.approx(exact.objective, rel=1e-6)
+
+
+@pytest.mark.parametrize('k', [0, 2, 5, 9, 12])
+def test_the_descent_gap_is_what_a_local_search_still_gains(k):
+    """The optimum check's estimate (two designs): about nil at the search's optimum, of
+    the order of a polish's gain at a design off it; a polish from the optimum gains
+    nothing the gap did not announce."""
+    case = (VARIED + PAPER)[k]
+    result = case.solve()
+    x = np.array(result.links[1:])
+    value, gap = descent_gap(case.problem(), x)
+    assert value == pytest.approx(result.objective, rel=1e-12)
+    polished = slsqp(case.problem(), x)[1]
+    assert 0 <= gap <= 1e-8 * value and result.objective - polished <= 1e-8 * value
+    offs = [x * f for f in ([1.02, 0.99], [1.03, 1.01], [1.02, 1.04], [1.0, 1.1], [1.0, 1.3])
+            if np.all(case.problem().constraints(x * f)[0] > 0)]
+    off = offs[0]
+    problem = case.problem()
+    value, gap = descent_gap(problem, off)
+    assert problem.evaluations == 2
+    gain = value - slsqp(case.problem(), off)[1]
+    assert gain > 1e-5 * value and gain / 30 <= gap <= 30 * gain, (gap, gain)
 
 
 def test_slsqp_from_the_default_start_ends_feasible_on_the_fold_clearance():

@@ -57,7 +57,7 @@ from typing import Any, Callable, Iterable, Iterator, Optional, Protocol, Sequen
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
+from scipy.optimize import minimize, nnls
 
 from .errors import DimoptError, InfeasibleError, InvalidParameterError
 from .evaluate import Evaluation, Material, check_links
@@ -1234,6 +1234,59 @@ def _final(problem: Problem, x: Floats) -> tuple[float, Optional[Floats]]:
              else float(problem.weights @ values))
         return v, None
     return problem.value_and_grad(x, 'final')
+
+
+CHECK_ACTIVE = 1e-7           # a reach constraint (units of d_far) or bound this close is active
+CHECK_STEP = 1e-3             # the check's probe: this fraction of |x| along its direction
+
+
+def descent_gap(problem: Problem, x: ArrayLike) -> tuple[float, float]:
+    """(objective, decrease a step could still make) at the free lengths ``x``, from two
+    designs evaluated by ``problem``: the gradient there, projected on the reach
+    constraints and bounds active there (the steepest feasible descent d, by
+    non-negative least squares of the gradient on their normals), and the objective at
+    one probe along d, which gives the curvature along it. At a first-order optimum d = 0
+    and the gap is 0; a design where a search stopped that is none has a gap of the
+    order of what a local search from it would gain. For smooth objectives and the reach
+    constraints (not for torque limits or ``peak``: there a local search must tell)."""
+    x = np.asarray(x, dtype=float)
+    p = problem.points(x[None, :], True, 'check')[0]
+    if not p.ok or p.grad is None or not math.isfinite(p.value):
+        return p.value, math.inf
+    g = np.asarray(p.grad, dtype=float)
+    cons, jac = problem.constraints(x)
+    lo, hi = np.array(problem.bounds(), dtype=float).T
+    scale = np.maximum(1.0, np.abs(x))
+    normals = [jac[i] for i in np.flatnonzero(cons <= CHECK_ACTIVE)]
+    normals += [np.eye(x.size)[i] for i in np.flatnonzero(x - lo <= CHECK_ACTIVE * scale)]
+    normals += [-np.eye(x.size)[i] for i in np.flatnonzero(hi - x <= CHECK_ACTIVE * scale)]
+    d = -g
+    if normals:
+        A = np.array(normals)                     # rows: inward normals of the active set
+        lam = nnls(A.T, g)[0]
+        d = A.T @ lam - g                         # in the tangent cone; g . d = -|d|^2
+    slope = -float(d @ d)
+    if slope == 0.0:
+        return p.value, 0.0
+    # the longest step along d that keeps the inactive constraints and bounds
+    steps = [math.inf]
+    rate = jac @ d
+    steps += [-cons[i] / rate[i] for i in range(cons.size)
+              if rate[i] < 0 and cons[i] > CHECK_ACTIVE]
+    steps += [(lo[i] - x[i]) / d[i] for i in range(x.size) if d[i] < 0]
+    steps += [(hi[i] - x[i]) / d[i] for i in range(x.size) if d[i] > 0]
+    longest = max(0.0, min(steps))
+    probe = min(0.5 * longest, CHECK_STEP * float(np.linalg.norm(x)) / math.sqrt(-slope))
+    if not probe > 0:
+        return p.value, 0.0
+    f1 = problem.points((x + probe * d)[None, :], False, 'check')[0].value
+    if not math.isfinite(f1):
+        return p.value, math.inf
+    curvature = 2.0 * (f1 - p.value - probe * slope) / probe ** 2
+    if curvature <= 0:                            # no minimum along d before the probe
+        return p.value, max(p.value - f1, -slope * probe)
+    best = min(-slope / curvature, longest)
+    return p.value, max(p.value - f1, -slope * best - 0.5 * curvature * best ** 2)
 
 
 def _limit_message(problem: Problem) -> str:

@@ -108,11 +108,13 @@ class LoopSettings:
     torque_limits: tuple = setting((0.0, 0.0, 0.0), 'motor torque limits |tau_i| per joint; '
                                    '0 = none on that joint', unit='N m', lo=0.0, hi=1e9)
     verify: str = setting('optimum', 'check of the evaluators\' optimum by the in-process '
-                          'model: its objective there and a local search from it '
+                          'model: its objective there and no descent left from it '
                           '(optimum), its objective only (value), none (off: evaluators of '
                           'another model)', choices=('optimum', 'value', 'off'))
-    verify_tolerance: float = setting(1e-9, 'relative difference the check allows',
-                                      lo=0.0, hi=1e6)
+    verify_tolerance: float = setting(1e-9, 'relative difference of the objectives the '
+                                      'check allows', lo=0.0, hi=1e6)
+    verify_gain: float = setting(1e-6, 'relative decrease the optimum check allows a local '
+                                 'search from the optimum', lo=0.0, hi=1.0)
     record: bool = setting(True, 'record every run to MCAP')
     bag_dir: str = setting('bags', 'folder of the recordings')
     record_joint_states: str = setting('all', 'joint-state streams recorded: of every '

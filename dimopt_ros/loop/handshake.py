@@ -1,12 +1,15 @@
 """Before a run: have both ends of the loop's topics matched? Discovery alone does not mean
-that, and what is sent before is lost. Each dynamics node gets a ping (a candidate of run
-``<run id>#ping`` addressed to it); it is ready once its answer came back.
+that, and what is sent before is lost; nor does a node's match on candidates mean it holds
+the run's paths yet. Each dynamics node gets a ping per path of the run (a candidate of
+run ``<run id>#ping`` addressed to it, candidate id = the path's index, naming the path and
+its digest); it is ready once it answered every one of them with the reason ``ping`` (an
+answer with another reason, e.g. an unknown path, is a node not ready yet: pinged again).
 """
 from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -31,14 +34,21 @@ class Handshake:
 
     def __init__(self) -> None:
         self.run_id = ''
-        self.answers: set = set()        # nodes that answered the ping
+        self.answers: set = set()        # nodes that answered every ping 'ping'
+        self._paths: list = []           # the run's (path id, digest)
+        self._ready: dict = {}           # node -> indices of the paths it holds
         self.event = threading.Event()   # set by each answer
 
-    def on_profile(self, run_id: str, evaluator: str) -> bool:
-        """True if this answer (its run id and evaluator) is the ping's."""
+    def on_profile(self, run_id: str, evaluator: str, candidate_id: int = 0,
+                   reason: str = 'ping') -> bool:
+        """True if this answer (its run id, evaluator, candidate id, reason) is a ping's."""
         if not self.run_id or run_id != self.run_id:
             return False
-        self.answers.add(evaluator)
+        if reason == 'ping' and 0 <= candidate_id < max(1, len(self._paths)):
+            held = self._ready.setdefault(evaluator, set())
+            held.add(candidate_id)
+            if len(held) >= len(self._paths):
+                self.answers.add(evaluator)
         self.event.set()
         return True
 
@@ -47,13 +57,15 @@ class Handshake:
     def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
              can_ping: Callable[[], bool], publish: Callable,
              cancelled: Callable[[], bool] = lambda: False,
-             at_least: int = 1) -> Optional[list]:
-        """Ping the dynamics nodes of ``nodes()`` until all of them (at least
+             at_least: int = 1, paths: Sequence[tuple[str, str]] = ()) -> Optional[list]:
+        """Ping the dynamics nodes of ``nodes()`` for each of ``paths`` (path id, digest)
+        until all of them (at least
         ``at_least``) answered, or ``timeout`` [s] has passed, or ``at_least`` answered and
         the others did not within :data:`GRACE` s: the nodes that answered (a node seen in
         the graph that does not answer is not sent candidates), or None if none did."""
         start = time.monotonic()
         deadline, enough = start + timeout, None
+        self._paths, self._ready = list(paths), {}
         self.run_id, self.answers = f'{run_id}#ping', set()
         try:
             while time.monotonic() < deadline and not cancelled():
@@ -66,10 +78,12 @@ class Handshake:
                         break
                 if seen and can_ping():
                     self.event.clear()
-                    for i, name in enumerate(seen):
-                        if name not in self.answers:
-                            publish(candidate_cdr(self.run_id, i, self.PING, Material(),
-                                                  'ping', evaluator=name))
+                    for name in seen:
+                        held = self._ready.get(name, set())
+                        for k, (path_id, digest) in enumerate(self._paths or [('', '')]):
+                            if k not in held:
+                                publish(candidate_cdr(self.run_id, k, self.PING, Material(),
+                                                      path_id, digest, evaluator=name))
                     self.event.wait(0.1)
                     if len(seen) >= at_least and set(seen) <= self.answers:
                         return seen          # all answered: no second graph query

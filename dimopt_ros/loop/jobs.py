@@ -117,6 +117,10 @@ class Job:
         self.config = config
         self.run_id = config.run_id if config is not None else run_id
         self.answered = threading.Event()
+        # the requester holds the result: set by on_done, or by the requester itself when
+        # ``deferred_delivery`` (an action goal: once its execute callback resumed)
+        self.delivered = threading.Event()
+        self.deferred_delivery = False
         self._on_done = on_done
         self.on_feedback = on_feedback
         self.cancelled = threading.Event()
@@ -127,6 +131,8 @@ class Job:
         if not self.answered.is_set():
             self.answered.set()
             self._on_done(result)
+            if not self.deferred_delivery:
+                self.delivered.set()
 
     @classmethod
     def failed(cls, run_id: str) -> 'Job':

@@ -12,6 +12,7 @@ says so or the streams would exceed ``joint_states_max_rows``).
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 import traceback
@@ -22,7 +23,7 @@ import numpy as np
 
 from .. import __version__
 from ..core.errors import DimoptError, EvaluationError
-from ..core.search import Problem, optimize
+from ..core.search import Problem, descent_gap, optimize
 from ..core.task import Task, TaskPath
 from ..recording.files import create_exclusive, recording_path
 from ..wire.codec import codec
@@ -42,6 +43,7 @@ Status = tuple[str, str, int, int, Any, Any, str]
 RESERVE_PER_ROW = 100        # bytes of a recording per path row and design, about
 RESERVE_DESIGNS = 150        # designs a run is reserved room for, without a budget
 RESERVE_MAX = 256 << 20      # bytes reserved at most (beyond: write errors are reported)
+DELIVERY_WAIT = 1.0          # [s] the visuals wait at most this for the result to be taken
 
 
 @dataclass
@@ -51,7 +53,7 @@ class Ports:
     publish: dict                        # key -> callable(msg or bytes)
     topics: dict                         # key -> (absolute name, type name, qos yaml)
     evaluators: Callable[[], list]
-    handshake: Callable                  # (run id, cancelled) -> nodes or None
+    handshake: Callable                  # (run id, cancelled, paths) -> nodes or None
     paths: PathBook
     trajectory_paths: Callable           # (timeout) -> (path ids, weights)
     recorders: Recorders
@@ -163,7 +165,8 @@ class RunSession:
             if cfg.loop.record:
                 self._open_recording(entries)
             self.stage = 'handshake'
-            nodes = ports.handshake(self.run_id, self.job.cancelled.is_set)
+            nodes = ports.handshake(self.run_id, self.job.cancelled.is_set,
+                                    [(e.path_id, e.digest) for e in entries])
             self.evaluator = GraphEvaluator(
                 self.run_id, [(e.path_id, e.digest, e.path) for e in entries], cfg.material,
                 cfg.search.objective, self._send_candidate, ports.evaluators,
@@ -192,13 +195,23 @@ class RunSession:
 
     def _verify(self, task, result) -> None:
         """Trust but verify: by the in-process model, the optimum's objective must be the
-        evaluators', and a local search from it must not find a better design (answers
-        that misled the search - a faulty node, a forged answer - show there)."""
-        tol, how = self.cfg.loop.verify_tolerance, self.cfg.loop.verify
+        evaluators', and no descent may be left from it (answers that misled the search -
+        a faulty node, a forged gradient - show there): the steepest feasible descent and
+        the curvature along it (:func:`~dimopt_ros.core.search.descent_gap`, two designs)
+        must promise less than ``verify_gain``; if they do not (or with torque limits or
+        ``peak``), a local search from the optimum decides."""
+        loop = self.cfg.loop
+        tol, how, gain = loop.verify_tolerance, loop.verify, loop.verify_gain
         if how == 'off':
             return
         search = self.cfg.search
-        local = Problem(task, self.cfg.material, search).objective_at(result.links)
+        x = np.asarray(result.links if search.optimize_a1 else result.links[1:])
+        problem = Problem(task, self.cfg.material, search)
+        smooth = task.torque_limits is None and search.objective != 'peak'
+        if how == 'optimum' and result.converged and smooth:
+            local, gap = descent_gap(problem, x)
+        else:
+            local, gap = problem.objective_at(result.links), math.inf
         scale = max(abs(local), 1e-300)
         if not abs(local - result.objective) <= tol * scale:
             raise DimoptError(
@@ -206,12 +219,11 @@ class RunSession:
                 f'{result.objective:.10g}, differs from the in-process model\'s, '
                 f'{local:.10g}, by more than verify_tolerance {tol:g} (a faulty dynamics '
                 'node, or one of another model: set verify:=off)')
-        if how != 'optimum' or not result.converged:
+        if how != 'optimum' or not result.converged or gap <= gain * scale:
             return
-        x = result.links if search.optimize_a1 else result.links[1:]
         polished = optimize(Problem(task, self.cfg.material, replace(
             search, method='slsqp', initial=tuple(x), max_evaluations=0)))
-        if polished.objective < local - tol * scale:
+        if polished.objective < local - gain * scale:
             raise DimoptError(
                 f'the in-process model finds a better design than the evaluators\' '
                 f'optimum: {result.objective_name} {polished.objective:.10g} at '
@@ -270,6 +282,8 @@ class RunSession:
                        f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
         if self.recorder is None:         # the requester is told now; the visuals follow
             self.job.on_done(msg)
+            # once the requester's thread has taken the result: this one would hold the GIL
+            self.job.delivered.wait(DELIVERY_WAIT)
             self._visuals(result, entries, urdf)
             return
         shown = self._visuals(result, entries, urdf)

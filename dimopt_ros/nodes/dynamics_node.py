@@ -97,8 +97,10 @@ class DynamicsNode(Node):
                 continue
             if c.evaluator and c.evaluator != self.name:
                 continue
-            if c.run_id.endswith('#ping'):       # the optimiser's handshake
-                self._send(infeasible(c, self.name, 'ping'))
+            if c.run_id.endswith('#ping'):       # the optimiser's handshake: ready?
+                held = not c.path_id or self._path(c.path_id, c.path_digest) is not None
+                self._send(infeasible(c, self.name, 'ping' if held else
+                                      f'unknown path {c.path_id[:80]!r}'))
                 continue
             try:
                 check_ids(c)

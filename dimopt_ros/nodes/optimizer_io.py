@@ -180,6 +180,7 @@ class GoalServer:
         def feedback(status) -> None:
             goal_handle.publish_feedback(feedback_msg(Optimize.Feedback, status))
         job = self._make_job(goal_handle.request, future.set_result, feedback)
+        job.deferred_delivery = True
         self._jobs[bytes(goal_handle.goal_id.uuid)] = job
         if job.config is not None:
             self._worker.submit(job)
@@ -191,6 +192,7 @@ class GoalServer:
             goal_handle.succeed()
         else:
             goal_handle.abort()
+        job.delivered.set()            # the run's thread goes on with the visuals
         return Optimize.Result(result=result)
 
     def destroy(self) -> None:
@@ -209,8 +211,9 @@ def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tupl
         time.sleep(0.05)
     while True:
         future = client.get_parameters(['path_ids', 'weights'])
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.005)
+        answered = threading.Event()
+        future.add_done_callback(lambda _: answered.set())
+        answered.wait(max(0.0, deadline - time.monotonic()))
         if future.done():
             ids, weights = future.result().values
             ids, weights = list(ids.string_array_value), list(weights.double_array_value)

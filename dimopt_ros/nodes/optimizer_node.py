@@ -93,12 +93,12 @@ class OptimizerNode(Node):
             return refuse(str(e))
         return accept()
 
-    def _ping(self, run_id: str, cancelled):
+    def _ping(self, run_id: str, cancelled, paths=()):
         loop = self.params[LoopSettings]
         return self._handshake.wait(
             run_id, loop['timeout'], self.worker.ports.evaluators,
             lambda: self._lane.sub.get_publisher_count() > 0, self.pubs['candidates'].publish,
-            cancelled, loop['min_evaluators'])
+            cancelled, loop['min_evaluators'], paths)
 
     def _on_profiles(self, batch: list) -> None:
         job = self.worker.current
@@ -110,7 +110,8 @@ class OptimizerNode(Node):
                 p = read(data)
             except DimoptError:
                 continue
-            if not self._handshake.on_profile(p.run_id, p.evaluator):
+            if not self._handshake.on_profile(p.run_id, p.evaluator, p.candidate_id,
+                                              p.reason):
                 taken.append(p)
         if session is not None and taken:
             session.on_profiles(taken)
