@@ -78,7 +78,8 @@ class DynamicsSettings:
     stream_joint_states: bool = setting(True, 'publish every row as sensor_msgs/JointState '
                                         '(only while someone subscribes)')
     max_paths: int = setting(16, 'paths kept for candidates to name', lo=1, hi=1000)
-    memory_mb: float = setting(256.0, 'working memory of one evaluation call, at most',
+    memory_mb: float = setting(256.0, 'working arrays of an evaluation, at most; and apart '
+                               'the per-row arrays kept for the answers of a group of designs',
                                unit='MB', lo=1.0, hi=1e6)
     hot_path_thread: bool = setting(True, **HOT_PATH_THREAD)
     wire_codec: str = setting('cdr', **WIRE_CODEC)
@@ -120,7 +121,7 @@ class LoopSettings:
     record_joint_states: str = setting('all', 'joint-state streams recorded: of every '
                                        'distinct design, of the best only, or none',
                                        choices=JOINT_STREAMS)
-    joint_states_max_rows: int = setting(100_000, 'joint states recorded per run, at most; '
+    joint_states_max_rows: int = setting(50_000, 'joint states recorded per run, at most; '
                                          'the rest of the streams left out', lo=0,
                                          hi=10 ** 9)
     recorder: str = setting('process', 'where recordings are written: a process of their '

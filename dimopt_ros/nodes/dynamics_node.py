@@ -126,6 +126,14 @@ class DynamicsNode(Node):
         self._send(infeasible(c, self.name, reason))
 
     def _serve(self, path, material, want, items: list) -> None:
+        """Designs in groups whose per-row arrays kept for the answers (q, qd, qdd, tau and
+        the jacobians asked for) stay under ``memory_mb`` too, each answered in turn."""
+        kept = path.samples * 8 * (12 + (18 if want.jacobians else 0))
+        step = max(1, int(self.settings.memory_mb * 1e6 // kept))
+        for k in range(0, len(items), step):
+            self._serve_group(path, material, want, items[k:k + step])
+
+    def _serve_group(self, path, material, want, items: list) -> None:
         grad = self.settings.gradients
         try:
             ev, scores = evaluate_rows(path, np.array([links for _, links in items]),
