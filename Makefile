@@ -50,7 +50,7 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py setup.cfg package.xml resource/dimopt
 test: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
 	$(PY) -m mypy dimopt_ros
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n 2 tests
 
 lint: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py

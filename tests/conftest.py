@@ -17,9 +17,13 @@ import pytest
 
 # before anything imports rclpy: a domain of our own, discovery on this machine only, and
 # a short lease so that a killed participant leaves the graph soon
-_rng = random.Random(os.getpid() ^ time.time_ns())
-os.environ['ROS_DOMAIN_ID'] = os.environ.get('DIMOPT_TEST_DOMAIN_ID',
-                                             str(_rng.randint(10, 100)))
+# (with pytest-xdist, ``make test``: one run's workers share the seed and take domains
+# next to each other)
+_run = os.environ.get('PYTEST_XDIST_TESTRUNUID')
+_rng = random.Random(_run if _run else os.getpid() ^ time.time_ns())
+_worker = int(os.environ.get('PYTEST_XDIST_WORKER', 'gw0')[2:] or 0)
+os.environ['ROS_DOMAIN_ID'] = os.environ.get(
+    'DIMOPT_TEST_DOMAIN_ID', str(10 + (_rng.randint(0, 90) + _worker) % 91))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
