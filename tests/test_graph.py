@@ -189,3 +189,40 @@ def test_a_dynamics_node_is_ready_only_once_it_holds_the_runs_path(procs, ros):
     paths.publish(path_to_msg(path, 'line'))
     ros.resend_until(ping, lambda: answers[-1].reason == 'ping', 'the ping answered ready')
     assert answers[-1].evaluator == dyn and answers[-1].candidate_id == 0
+
+
+def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(procs, ros):
+    """N = 100 000: every node answers a parameter request within a second (measured:
+    at most 0.15 s) while the run evaluates, and a parameter set on the trajectory node
+    (a new path of 100 000 samples built) is answered within a second too."""
+    import time
+
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from conftest import Client
+    procs.start('trajectory_node', 'trajectory_node', samples=100_000, **CASE)
+    procs.start('dynamics_node', 'dyn', stream_joint_states=False)
+    procs.start('optimizer_node', 'optimizer_node', record=False)
+    client = Client(ros)
+    params = {n: AsyncParameterClient(client.node, n)
+              for n in ('trajectory_node', 'dyn', 'optimizer_node')}
+    for pc in params.values():
+        ros.spin_until(pc.services_are_ready, what='the parameter services')
+    handle = client.send(run_id='long-answers')
+    done = handle.get_result_async()
+    slowest: dict = {n: 0.0 for n in params}
+    asked = 0
+    while not done.done() or asked < 3:
+        for name, pc in params.items():
+            t0 = time.monotonic()
+            future = pc.get_parameters(['use_sim_time'])
+            ros.spin_until(future.done, what=f'{name} to answer')
+            slowest[name] = max(slowest[name], time.monotonic() - t0)
+        asked += 1
+    assert done.result().result.result.success
+    assert max(slowest.values()) < 1.0, slowest
+    t0 = time.monotonic()
+    future = params['trajectory_node'].set_parameters([Parameter('duration', value=2.0)])
+    ros.spin_until(future.done, what='the new duration')
+    assert future.result().results[0].successful and time.monotonic() - t0 < 1.0
