@@ -174,31 +174,24 @@ def test_4_a_forged_answer_never_makes_a_wrong_optimum_a_success(shared):
         shared.ros.nodes.remove(rogue.node)
 
 
-def test_12_a_node_of_another_model_fails_the_final_check_unless_told(procs, ros):
-    """The only evaluator answers consistent torques of another model: the run fails
-    naming the difference; with verify_tolerance:=0 (an evaluator of another stack whose
-    model legitimately differs) it succeeds."""
+@pytest.mark.parametrize('mode, needle, relaxed', [
+    ('liar', 'in-process model', 'off'), ('flat', 'finds a better design', 'value')])
+def test_12_answers_that_mislead_fail_the_final_check_unless_told(procs, ros, mode, needle,
+                                                                  relaxed):
+    """The only evaluator answers consistent torques of another model (liar: the run fails
+    naming the difference), or the right torques and objective with a zero gradient (flat:
+    the search stops on false first-order conditions; the descent left at its optimum, and
+    the local search it calls for, find better): the run fails; with the check relaxed
+    (verify:=off, an evaluator of another model; verify:=value, the objective only) it
+    succeeds."""
     procs.start('trajectory_node', 'trajectory_node', **CASE)
     procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
     client = Client(ros)
-    Rogue(ros, 'liar', 'liar')
-    out = client.optimize(run_id='liar-run')
-    assert not out['success'] and 'in-process model' in out['message'], out['message']
-
-
-def test_12_a_forged_gradient_fails_the_check_of_the_optimum(procs, ros):
-    """The only evaluator answers the right torques and objective but a zero gradient:
-    the search stops where it is, on false first-order conditions; the local search of
-    the final check (verify:=optimum, the default) finds better, and the run fails; with
-    verify:=value (the objective only) it succeeds."""
-    procs.start('trajectory_node', 'trajectory_node', **CASE)
-    procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
-    client = Client(ros)
-    Rogue(ros, 'flat', 'flat')
-    out = client.optimize(run_id='flat-run')
-    assert not out['success'] and 'finds a better design' in out['message'], out['message']
-    assert all(r.successful for r in client.set_params('optimizer_node', verify='value'))
-    out = client.optimize(run_id='flat-run-value')
+    Rogue(ros, mode, mode)
+    out = client.optimize(run_id=f'{mode}-run')
+    assert not out['success'] and needle in out['message'], out['message']
+    assert all(r.successful for r in client.set_params('optimizer_node', verify=relaxed))
+    out = client.optimize(run_id=f'{mode}-run-{relaxed}')
     assert out['success'], out['message']
 
 

@@ -23,6 +23,9 @@ caller to merge with its own (command-line flags override the file). A torque li
 ``.inf`` (or null) is no limit on that joint. A bad file raises
 :class:`~dimopt_ros.core.errors.InvalidParameterError` naming the key, e.g.
 ``paths[1].weight``.
+
+Over 300 lines: the task and its file belong together; checking every key of the file
+with a reason naming it is most of the module.
 """
 from __future__ import annotations
 

@@ -8,6 +8,9 @@ what it took (the paths of the run, the answers it accepted, without their per-r
 jacobians: derived data), and the joint-state stream of every distinct design answered
 (built by the recorder from the answers; of the best design only, or none, if the run
 says so or the streams would exceed ``joint_states_max_rows``).
+
+Over 300 lines: one run from its request to its finished file is one story, told in the
+order it happens (paths, recording, handshake, search, check, result, visuals, close).
 """
 from __future__ import annotations
 

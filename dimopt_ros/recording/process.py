@@ -14,6 +14,9 @@ stdout, one JSON line per event: ``{"recorder": id, "error": text or null, "fina
 bool}`` - a first error as soon as it happens (``final`` false), and once the file is
 finished (``final`` true).
 
+Over 300 lines: both ends of the pipe (the node's side and the process's main loop) are
+here, so that the frame format has one owner.
+
 If the node ends without closing a recording, even by SIGKILL, its ends of the pipes
 close: the process takes what is left on the data pipe and finishes every open file as
 ``interrupted``. The process ignores SIGINT and SIGTERM (a Ctrl-C reaches the whole
