@@ -21,7 +21,8 @@ b. recording: the same global run not recorded, recorded without the joint-state
 c. ablations, each mechanism off in a loop of its own against the baseline loop: how
    much longer a run takes without it (the project keeps a speed mechanism only if it
    buys >= 5 %): the hot-path thread (hot_path_thread:=false on the dynamics node and the
-   optimiser), our CDR codec (wire_codec:=rclpy on both), the recorder process
+   optimiser), our CDR codec (wire_codec:=rclpy on both), the optimum's check by its
+   quadratic model (verify:=search: a local search from every optimum), the recorder process
    (recorder:=inline on the optimiser; recorded runs, with and without the streams, and
    4 goals sent at once), the allocator setting (DIMOPT_MALLOC_TUNING=0 for the node
    processes; at N = 101 and 1 001); and a second default loop against the baseline (what
@@ -243,6 +244,8 @@ class Bench:
              {'hot_path_thread': False}, {'hot_path_thread': False}, None, 101),
             ('CDR codec (wire_codec:=rclpy on both)', {'wire_codec': 'rclpy'},
              {'wire_codec': 'rclpy'}, None, 101),
+            ('optimum check by the quadratic model (verify:=search: a local search always)',
+             {'verify': 'search'}, None, None, 101),
             ('allocator setting (DIMOPT_MALLOC_TUNING=0)', {}, None,
              {'DIMOPT_MALLOC_TUNING': '0'}, 101),
             ('allocator setting at N = 1 001 (against a default loop at N = 1 001)', {}, None,

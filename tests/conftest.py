@@ -175,7 +175,7 @@ class Client:
         self.node.create_subscription(T.STATUS.type, T.STATUS.name, self.status.append,
                                       T.STATUS.qos)
         self.node.create_subscription(T.RESULT.type, T.RESULT.name, self.results.append,
-                                      T.RESULT.qos)
+                                      T.RESULT_LISTENER_QOS)
         self.request_pub = self.node.create_publisher(T.RUN_REQUEST.type, T.RUN_REQUEST.name,
                                                       T.RUN_REQUEST.qos)
         self.client = OptimizerClient(self.node, ros.executor, lambda: ros.watch())

@@ -220,7 +220,7 @@ def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(p
             ros.spin_until(future.done, what=f'{name} to answer')
             slowest[name] = max(slowest[name], time.monotonic() - t0)
         asked += 1
-    assert done.result().result.result.success
+    assert done.result().result.result.success, done.result().result.result.message
     assert max(slowest.values()) < 1.0, slowest
     t0 = time.monotonic()
     future = params['trajectory_node'].set_parameters([Parameter('duration', value=2.0)])

@@ -135,9 +135,9 @@ def test_without_jacobians_finite_differences_reach_the_same_optimum(k):
 
 @pytest.mark.parametrize('k', [0, 2, 5, 9, 12])
 def test_the_descent_gap_is_what_a_local_search_still_gains(k):
-    """The optimum check's estimate (two designs): about nil at the search's optimum, of
-    the order of a polish's gain at a design off it; a polish from the optimum gains
-    nothing the gap did not announce."""
+    """The optimum check's estimate (one round of 1 + n designs): about nil at the
+    search's optimum, of the order of a polish's gain at a design off it; a polish from
+    the optimum gains what the gap announced (to 20 %, also on a reach constraint)."""
     case = (VARIED + PAPER)[k]
     result = case.solve()
     x = np.array(result.links[1:])
@@ -145,14 +145,17 @@ def test_the_descent_gap_is_what_a_local_search_still_gains(k):
     assert value == pytest.approx(result.objective, rel=1e-12)
     polished = slsqp(case.problem(), x)[1]
     assert 0 <= gap <= 1e-8 * value and result.objective - polished <= 1e-8 * value
+    assert abs(gap - (result.objective - polished)) <= 0.2 * gap + 1e-13 * value
     offs = [x * f for f in ([1.02, 0.99], [1.03, 1.01], [1.02, 1.04], [1.0, 1.1], [1.0, 1.3])
             if np.all(case.problem().constraints(x * f)[0] > 0)]
     off = offs[0]
     problem = case.problem()
     value, gap = descent_gap(problem, off)
-    assert problem.evaluations == 2
+    assert problem.evaluations == 3 and problem.rounds == 1
     gain = value - slsqp(case.problem(), off)[1]
-    assert gain > 1e-5 * value and gain / 30 <= gap <= 30 * gain, (gap, gain)
+    # never much below the gain (inf: the model has no minimum there, a search decides)
+    assert gain > 1e-5 * value and gain / 30 <= gap, (gap, gain)
+    assert gap <= 30 * gain or gap == math.inf, (gap, gain)
 
 
 def test_slsqp_from_the_default_start_ends_feasible_on_the_fold_clearance():

@@ -110,11 +110,13 @@ class LoopSettings:
                                    '0 = none on that joint', unit='N m', lo=0.0, hi=1e9)
     verify: str = setting('optimum', 'check of the evaluators\' optimum by the in-process '
                           'model: its objective there and no descent left from it '
-                          '(optimum), its objective only (value), none (off: evaluators of '
-                          'another model)', choices=('optimum', 'value', 'off'))
+                          '(optimum: by its quadratic model, a local search if it promises '
+                          'any; search: a local search always), its objective only (value), '
+                          'none (off: evaluators of another model)',
+                          choices=('optimum', 'search', 'value', 'off'))
     verify_tolerance: float = setting(1e-9, 'relative difference of the objectives the '
                                       'check allows', lo=0.0, hi=1e6)
-    verify_gain: float = setting(1e-6, 'relative decrease the optimum check allows a local '
+    verify_gain: float = setting(1e-9, 'relative decrease the optimum check allows a local '
                                  'search from the optimum', lo=0.0, hi=1.0)
     record: bool = setting(True, 'record every run to MCAP')
     bag_dir: str = setting('bags', 'folder of the recordings')

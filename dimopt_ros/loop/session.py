@@ -199,9 +199,10 @@ class RunSession:
     def _verify(self, task, result) -> None:
         """Trust but verify: by the in-process model, the optimum's objective must be the
         evaluators', and no descent may be left from it (answers that misled the search -
-        a faulty node, a forged gradient - show there): the steepest feasible descent and
-        the curvature along it (:func:`~dimopt_ros.core.search.descent_gap`, two designs)
-        must promise less than ``verify_gain``; if they do not (or with torque limits or
+        a faulty node, a forged gradient - show there): the quadratic model at the optimum
+        in the tangent space of the constraints that bind there
+        (:func:`~dimopt_ros.core.search.descent_gap`, one round of 1 + n designs) must
+        promise less than ``verify_gain``; if it does not (or with torque limits or
         ``peak``), a local search from the optimum decides."""
         loop = self.cfg.loop
         tol, how, gain = loop.verify_tolerance, loop.verify, loop.verify_gain
@@ -215,6 +216,7 @@ class RunSession:
             local, gap = descent_gap(problem, x)
         else:
             local, gap = problem.objective_at(result.links), math.inf
+        how = 'optimum' if how == 'search' else how
         scale = max(abs(local), 1e-300)
         if not abs(local - result.objective) <= tol * scale:
             raise DimoptError(

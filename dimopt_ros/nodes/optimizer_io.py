@@ -199,9 +199,14 @@ class GoalServer:
         self.server.destroy()
 
 
+ASK_AGAIN = 1.0      # [s] a parameter request of the trajectory node unanswered: asked again
+
+
 def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tuple:
     """``(path ids, weights)`` the trajectory node publishes now (its parameters), asked
-    from the run's thread; raises DimoptError naming the node if it does not answer."""
+    from the run's thread (again every :data:`ASK_AGAIN` s: a request sent while the
+    service is still matching can be lost, never answered); raises DimoptError naming
+    the node if it does not answer."""
     deadline = time.monotonic() + timeout
     name = client.remote_node_name if hasattr(client, 'remote_node_name') else 'trajectory_node'
     while not client.services_are_ready():
@@ -213,16 +218,16 @@ def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tupl
         future = client.get_parameters(['path_ids', 'weights'])
         answered = threading.Event()
         future.add_done_callback(lambda _: answered.set())
-        answered.wait(max(0.0, deadline - time.monotonic()))
+        answered.wait(max(0.0, min(ASK_AGAIN, deadline - time.monotonic())))
         if future.done():
             ids, weights = future.result().values
             ids, weights = list(ids.string_array_value), list(weights.double_array_value)
             if ids:
                 return tuple(ids), tuple(weights) if len(weights) == len(ids) else ()
+            time.sleep(0.1)            # no path yet: asked again shortly
         if time.monotonic() > deadline:
             raise DimoptError(f'trajectory node {name!r} published no path within '
                               f'{timeout:g} s')
-        time.sleep(0.1)
 
 
 def design_urdf(links: Any, material: Any) -> str:

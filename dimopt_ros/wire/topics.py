@@ -34,6 +34,9 @@ REQUEST_QOS = _qos(100, DurabilityPolicy.VOLATILE)          # a burst of run req
 # the joint-state stream and status: deep (a round's answers are thousands of samples)
 STREAM_QOS = _qos(20_000, DurabilityPolicy.VOLATILE)
 RECORD_QOS = STREAM_QOS                                     # what the optimiser takes
+# a listener of the results that wants every one (a burst of refused requests is answered
+# at once; a reader of depth 1 keeps only the last); the latched last one all the same
+RESULT_LISTENER_QOS = _qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)

@@ -34,57 +34,56 @@ def _final(problem: Problem, x: Floats) -> tuple[float, Optional[Floats]]:
     return problem.value_and_grad(x, 'final')
 
 
-CHECK_ACTIVE = 1e-7           # a reach constraint (units of d_far) or bound this close is active
-CHECK_STEP = 1e-3             # the check's probe: this fraction of |x| along its direction
+CHECK_ACTIVE = 1e-7   # a reach constraint (units of d_far) or bound this close is active
+CHECK_STEP = 1e-5     # the Hessian's difference step, relative to max(1, |x_i|)
 
 
 def descent_gap(problem: Problem, x: ArrayLike) -> tuple[float, float]:
-    """(objective, decrease a step could still make) at the free lengths ``x``, from two
-    designs evaluated by ``problem``: the gradient there, projected on the reach
-    constraints and bounds active there (the steepest feasible descent d, by
-    non-negative least squares of the gradient on their normals), and the objective at
-    one probe along d, which gives the curvature along it. At a first-order optimum d = 0
-    and the gap is 0; a design where a search stopped that is none has a gap of the
-    order of what a local search from it would gain. For smooth objectives and the reach
-    constraints (not for torque limits or ``peak``: there a local search must tell)."""
+    """(objective, decrease a local search could still make) at the free lengths ``x``,
+    from one round of 1 + n designs evaluated by ``problem`` with their gradients: ``x``
+    and one step along each variable (to the feasible side), whose gradients' differences
+    give the Hessian H. The decrease is the quadratic model's, g_Z . H_Z^-1 g_Z / 2, in the
+    tangent space Z of the reach constraints and bounds that bind at ``x`` (active ones
+    with a positive multiplier: non-negative least squares of the gradient g on their
+    normals); 0 at a first-order optimum; infinite where the model has no minimum (H_Z not
+    positive definite) or a design cannot follow the paths: there a local search must tell.
+    The model sees the whole valley, so an ill-conditioned one (a2 against a3) is not
+    underestimated as a steepest-descent step would. For smooth objectives and the reach
+    constraints (not for torque limits or ``peak``)."""
     x = np.asarray(x, dtype=float)
-    p = problem.points(x[None, :], True, 'check')[0]
-    if not p.ok or p.grad is None or not math.isfinite(p.value):
-        return p.value, math.inf
-    g = np.asarray(p.grad, dtype=float)
+    n = x.size
     cons, jac = problem.constraints(x)
     lo, hi = np.array(problem.bounds(), dtype=float).T
     scale = np.maximum(1.0, np.abs(x))
-    normals = [jac[i] for i in np.flatnonzero(cons <= CHECK_ACTIVE)]
-    normals += [np.eye(x.size)[i] for i in np.flatnonzero(x - lo <= CHECK_ACTIVE * scale)]
-    normals += [-np.eye(x.size)[i] for i in np.flatnonzero(hi - x <= CHECK_ACTIVE * scale)]
-    d = -g
-    if normals:
-        A = np.array(normals)                     # rows: inward normals of the active set
-        lam = nnls(A.T, g)[0]
-        d = A.T @ lam - g                         # in the tangent cone; g . d = -|d|^2
-    slope = -float(d @ d)
-    if slope == 0.0:
-        return p.value, 0.0
-    # the longest step along d that keeps the inactive constraints and bounds
-    steps = [math.inf]
-    rate = jac @ d
-    steps += [-cons[i] / rate[i] for i in range(cons.size)
-              if rate[i] < 0 and cons[i] > CHECK_ACTIVE]
-    steps += [(lo[i] - x[i]) / d[i] for i in range(x.size) if d[i] < 0]
-    steps += [(hi[i] - x[i]) / d[i] for i in range(x.size) if d[i] > 0]
-    longest = max(0.0, min(steps))
-    probe = min(0.5 * longest, CHECK_STEP * float(np.linalg.norm(x)) / math.sqrt(-slope))
-    if not probe > 0:
-        return p.value, 0.0
-    f1 = problem.points((x + probe * d)[None, :], False, 'check')[0].value
-    if not math.isfinite(f1):
+    steps = CHECK_STEP * scale
+    for i in range(n):           # a step that keeps the reach constraints and bounds
+        if x[i] + steps[i] > hi[i] or np.any(cons + jac[:, i] * steps[i] < 0):
+            steps[i] = -steps[i]
+    points = problem.points(np.vstack([x, x + np.diag(steps)]), True, 'check')
+    p = points[0]
+    if any(not q.ok or q.grad is None or not math.isfinite(q.value) for q in points):
         return p.value, math.inf
-    curvature = 2.0 * (f1 - p.value - probe * slope) / probe ** 2
-    if curvature <= 0:                            # no minimum along d before the probe
-        return p.value, max(p.value - f1, -slope * probe)
-    best = min(-slope / curvature, longest)
-    return p.value, max(p.value - f1, -slope * best - 0.5 * curvature * best ** 2)
+    g = np.asarray(p.grad, dtype=float)
+    H = np.column_stack([(np.asarray(q.grad) - g) / steps[i] for i, q in
+                         enumerate(points[1:])])
+    H = 0.5 * (H + H.T)
+    normals = [jac[i] for i in np.flatnonzero(cons <= CHECK_ACTIVE)]
+    normals += [np.eye(n)[i] for i in np.flatnonzero(x - lo <= CHECK_ACTIVE * scale)]
+    normals += [-np.eye(n)[i] for i in np.flatnonzero(hi - x <= CHECK_ACTIVE * scale)]
+    Z = np.eye(n)
+    if normals:
+        A = np.array(normals)                      # rows: inward normals of the active set
+        lam = nnls(A.T, g)[0]
+        binding = A[lam > 1e-12 * max(float(np.linalg.norm(g)), 1e-300)]
+        if binding.size:
+            _, sv, vt = np.linalg.svd(binding)
+            Z = vt[int(np.sum(sv > 1e-12 * sv[0])):].T
+    if Z.shape[1] == 0:                           # a vertex: nothing to move along
+        return p.value, 0.0
+    gz, Hz = Z.T @ g, Z.T @ H @ Z
+    if np.linalg.eigvalsh(Hz)[0] <= 0:
+        return p.value, math.inf
+    return p.value, max(0.0, 0.5 * float(gz @ np.linalg.solve(Hz, gz)))
 
 
 def _limit_message(problem: Problem) -> str:
