@@ -67,14 +67,26 @@ def recorded(shared):
     """A run of the shared loop, recorded, with the answers and streams a probe heard."""
     node = shared.ros.node('listener')
     live = {'profiles': [], 'joint_states': []}
-    node.create_subscription(T.PROFILES.type, T.PROFILES.name, live['profiles'].append,
-                             T.PROFILES.qos)
-    node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.name,
-                             live['joint_states'].append, T.RECORD_QOS)
-    shared.ros.spin_until(lambda: all(p.get_subscription_count() for p in ()) or
-                          len(node.get_publishers_info_by_topic(
-                              f'{shared.ros.ns}/{T.JOINT_STATES.name}')) >= 2,
-                          what='the dynamics nodes\' streams')
+    subs = [node.create_subscription(T.PROFILES.type, T.PROFILES.name,
+                                     live['profiles'].append, T.PROFILES.qos),
+            node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.name,
+                                     live['joint_states'].append, T.RECORD_QOS)]
+    shared.ros.spin_until(lambda: all(s.get_publisher_count() >= 2 for s in subs),
+                          what='the dynamics nodes\' answers and streams')
+    # matched on this side does not mean matched on the nodes' side yet: runs first,
+    # until one's answers are all heard, from both nodes
+
+    def heard(run_id: str) -> list:
+        return [p for p in live['profiles'] if p.run_id == run_id]
+    for k in range(10):
+        warm = shared.optimize(run_id=f'rec-warm-{k}', settings=None)
+        try:
+            shared.ros.spin_until(lambda: len(heard(f'rec-warm-{k}')) >= warm['evaluations'],
+                                  timeout=5.0, what='a first run\'s answers')
+        except AssertionError:
+            continue
+        if len({p.evaluator for p in heard(f'rec-warm-{k}')}) >= 2:
+            break
     out = shared.optimize(run_id='rec', settings=None)
     path = shared.finished(out['recording'])
     ours = [p for p in live['profiles'] if p.run_id == 'rec']
