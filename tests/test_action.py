@@ -18,7 +18,7 @@ from dimopt_ros.core.search import Problem, SearchSettings, optimize
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.recording.reader import read_bag
 from dimopt_ros.wire import topics as T
-from dimopt_ros.wire.goals import goal
+from dimopt_ros.wire.goals import goal, run_settings
 from dimopt_ros.wire.paths import path_to_nav
 from dimopt_ros.wire.results import result_from_msg
 
@@ -56,7 +56,9 @@ def test_cancel_ends_the_run_with_a_finished_recording(procs, ros):
     bag = read_bag(client.finished(str(procs.tmp / 'bags' / 'to-cancel.mcap')))
     assert bag.run_metadata()['outcome'] == 'cancelled'
     assert len(bag.ending('dimopt/result')) == 1
-    assert client.optimize(run_id='after-cancel', timeout=300)['success']
+    # the node serves on (the default search: the dfp above takes seconds at N = 4001)
+    assert client.optimize(run_id='after-cancel', settings=run_settings(method='global'),
+                           timeout=300)['success']
 
 
 def test_a_nav_path_of_another_planner_is_optimised_as_our_own_line(shared):
