@@ -226,3 +226,35 @@ def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(p
     future = params['trajectory_node'].set_parameters([Parameter('duration', value=2.0)])
     ros.spin_until(future.done, what='the new duration')
     assert future.result().results[0].successful and time.monotonic() - t0 < 1.0
+
+
+def test_the_handshake_pings_a_node_not_ready_again_only_every_tenth_of_a_second():
+    """A node that answers 'unknown path' to the ping of the run's second path does not
+    make the wait re-ping at once (a busy loop): about one ping a tenth of a second, and
+    no node ready (None) after the timeout; a node ready on every path ends it at once."""
+    import queue
+    import threading
+
+    from dimopt_ros.loop.handshake import Handshake
+    from dimopt_ros.wire.codec import CdrCodec
+
+    def run(reason_of) -> tuple:
+        hs, inbox, sent = Handshake(), queue.Queue(), [0]
+
+        def publish(data: bytes) -> None:
+            sent[0] += 1
+            inbox.put(data)
+
+        def node() -> None:
+            while (data := inbox.get()) is not None:
+                c = CdrCodec.read_candidate(data)
+                hs.on_profile(c.run_id, c.evaluator, c.candidate_id, reason_of(c))
+        threading.Thread(target=node, daemon=True).start()
+        out = hs.wait('r', 1.0, lambda: ['/a'], lambda: True, publish,
+                      paths=[('p0', 'd0'), ('p1', 'd1')])
+        inbox.put(None)
+        return out, sent[0]
+    out, sent = run(lambda c: 'ping' if c.candidate_id == 0 else 'unknown path')
+    assert out is None and 5 <= sent <= 25, sent
+    out, sent = run(lambda c: 'ping')
+    assert out == ['/a'] and sent == 2

@@ -87,6 +87,8 @@ def recorded(shared):
             continue
         if len({p.evaluator for p in heard(f'rec-warm-{k}')}) >= 2:
             break
+    else:
+        raise AssertionError('no run of 10 was heard whole by the listener')
     out = shared.optimize(run_id='rec', settings=None)
     path = shared.finished(out['recording'])
     ours = [p for p in live['profiles'] if p.run_id == 'rec']

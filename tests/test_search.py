@@ -158,6 +158,30 @@ def test_the_descent_gap_is_what_a_local_search_still_gains(k):
     assert gap <= 30 * gain or gap == math.inf, (gap, gain)
 
 
+def test_the_descent_gap_sees_a_design_stopped_just_short_of_a_binding_limit():
+    """A design 5e-8 (of reach) inside the reach constraint that binds at the optimum, or
+    with a1 just above its bound (optimize_a1): the gap is what a local search gains by
+    moving onto the limit, above the check's 1e-9, not the nil of the tangent space."""
+    case = VARIED[2]
+    x = np.array(case.solve().links[1:])
+    cons, jac = case.problem().constraints(x)
+    i = int(np.argmin(cons))
+    assert cons[i] < 1e-9                       # the limit binds at the optimum
+    y = x + jac[i] * (5e-8 - cons[i]) / (jac[i] @ jac[i])
+    value, gap = descent_gap(case.problem(), y)
+    gain = value - slsqp(case.problem(), y)[1]
+    assert gain > 1e-8 * value and 0.5 * gain <= gap <= 2 * gain, (gap, gain)
+    search = SearchSettings(method='slsqp', optimize_a1=True)
+    case3 = Case(VARIED[0].task, VARIED[0].material, search)
+    x3 = np.array(case3.solve().links)
+    lo = search.a1_bounds[0]
+    assert x3[0] - lo < 1e-9                    # a1 at its lower bound
+    y3 = x3 + np.array([5e-8, 0.0, 0.0])
+    value, gap = descent_gap(case3.problem(), y3)
+    gain = value - slsqp(case3.problem(), y3)[1]
+    assert gain > 1e-9 * value and 0.5 * gain <= gap <= 2 * gain, (gap, gain)
+
+
 def test_slsqp_from_the_default_start_ends_feasible_on_the_fold_clearance():
     """From its default start SLSQP runs into the fold limit of the default case; it must
     end on a feasible design there (the former code ended just outside)."""

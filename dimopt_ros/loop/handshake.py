@@ -49,7 +49,7 @@ class Handshake:
             held.add(candidate_id)
             if len(held) >= len(self._paths):
                 self.answers.add(evaluator)
-        self.event.set()
+            self.event.set()      # only a node nearer to ready wakes the wait (not 'no')
         return True
 
     GRACE = 0.1      # [s] waited for the rest once ``at_least`` nodes have answered

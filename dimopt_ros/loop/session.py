@@ -47,6 +47,8 @@ RESERVE_PER_ROW = 100        # bytes of a recording per path row and design, abo
 RESERVE_DESIGNS = 150        # designs a run is reserved room for, without a budget
 RESERVE_MAX = 256 << 20      # bytes reserved at most (beyond: write errors are reported)
 DELIVERY_WAIT = 1.0          # [s] the visuals wait at most this for the result to be taken
+KINKED = ('peak', 'energy')  # objectives with kinks (max over rows, |tau . qd|)
+KINKED_GAIN = 1e-6           # what a local search may still gain at their optimum, relative
 
 
 @dataclass
@@ -202,8 +204,9 @@ class RunSession:
         a faulty node, a forged gradient - show there): the quadratic model at the optimum
         in the tangent space of the constraints that bind there
         (:func:`~dimopt_ros.core.search.descent_gap`, one round of 1 + n designs) must
-        promise less than ``verify_gain``; if it does not (or with torque limits or
-        ``peak``), a local search from the optimum decides."""
+        promise less than ``verify_gain``; if it does not (or with torque limits, or the
+        kinked ``peak`` and ``energy``, where a local search may gain up to
+        :data:`KINKED_GAIN`), a local search from the optimum decides."""
         loop = self.cfg.loop
         tol, how, gain = loop.verify_tolerance, loop.verify, loop.verify_gain
         if how == 'off':
@@ -211,7 +214,10 @@ class RunSession:
         search = self.cfg.search
         x = np.asarray(result.links if search.optimize_a1 else result.links[1:])
         problem = Problem(task, self.cfg.material, search)
-        smooth = task.torque_limits is None and search.objective != 'peak'
+        kinked = search.objective in KINKED
+        smooth = task.torque_limits is None and not kinked
+        if kinked:                   # a local search finds crumbs at a kink's optimum
+            gain = max(gain, KINKED_GAIN)
         if how == 'optimum' and result.converged and smooth:
             local, gap = descent_gap(problem, x)
         else:

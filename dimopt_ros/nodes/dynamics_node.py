@@ -155,7 +155,7 @@ class DynamicsNode(Node):
             self.served += 1
         if self._states is None or self._states.get_subscription_count() == 0:
             return
-        for i, (c, _) in enumerate(items):      # the answers first, then the long stream
+        for i, (c, _) in enumerate(items):      # the group's answers first, then its stream
             if scores.feasible[i]:
                 try:
                     for data in joint_state_rows(f'{c.run_id}/{c.candidate_id}',

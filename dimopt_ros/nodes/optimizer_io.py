@@ -214,13 +214,18 @@ def trajectory_paths(node, client: AsyncParameterClient, timeout: float) -> tupl
             raise DimoptError(f'no trajectory node {name!r} answered within {timeout:g} s '
                               '(a run without path ids takes its paths)')
         time.sleep(0.05)
+    answered = threading.Event()
+    pending: list = []                 # the requests not answered yet (any may be first)
     while True:
         future = client.get_parameters(['path_ids', 'weights'])
-        answered = threading.Event()
         future.add_done_callback(lambda _: answered.set())
+        pending.append(future)
         answered.wait(max(0.0, min(ASK_AGAIN, deadline - time.monotonic())))
-        if future.done():
-            ids, weights = future.result().values
+        answered.clear()
+        done = next((f for f in pending if f.done()), None)
+        pending = [f for f in pending if not f.done()][-8:]
+        if done is not None:
+            ids, weights = done.result().values
             ids, weights = list(ids.string_array_value), list(weights.double_array_value)
             if ids:
                 return tuple(ids), tuple(weights) if len(weights) == len(ids) else ()

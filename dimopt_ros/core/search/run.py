@@ -45,8 +45,11 @@ def descent_gap(problem: Problem, x: ArrayLike) -> tuple[float, float]:
     give the Hessian H. The decrease is the quadratic model's, g_Z . H_Z^-1 g_Z / 2, in the
     tangent space Z of the reach constraints and bounds that bind at ``x`` (active ones
     with a positive multiplier: non-negative least squares of the gradient g on their
-    normals); 0 at a first-order optimum; infinite where the model has no minimum (H_Z not
-    positive definite) or a design cannot follow the paths: there a local search must tell.
+    normals), plus what moving onto those limits gains (multiplier x slack: a design may
+    stop just short of one); 0 at a first-order optimum; infinite where the model has no
+    minimum (H_Z not positive definite, not finite) or a design cannot follow the paths:
+    there a local search must tell (also with a1 free and a reach constraint binding: it
+    is curved in a1, which the model leaves out).
     The model sees the whole valley, so an ill-conditioned one (a2 against a3) is not
     underestimated as a steepest-descent step would. For smooth objectives and the reach
     constraints (not for torque limits or ``peak``)."""
@@ -67,23 +70,34 @@ def descent_gap(problem: Problem, x: ArrayLike) -> tuple[float, float]:
     H = np.column_stack([(np.asarray(q.grad) - g) / steps[i] for i, q in
                          enumerate(points[1:])])
     H = 0.5 * (H + H.T)
-    normals = [jac[i] for i in np.flatnonzero(cons <= CHECK_ACTIVE)]
-    normals += [np.eye(n)[i] for i in np.flatnonzero(x - lo <= CHECK_ACTIVE * scale)]
-    normals += [-np.eye(n)[i] for i in np.flatnonzero(hi - x <= CHECK_ACTIVE * scale)]
-    Z = np.eye(n)
-    if normals:
-        A = np.array(normals)                      # rows: inward normals of the active set
+    if not (np.all(np.isfinite(g)) and np.all(np.isfinite(H))):
+        return p.value, math.inf
+    # the active set: (inward normal, slack) of the reach constraints and bounds near x
+    active = [(jac[i], cons[i]) for i in np.flatnonzero(cons <= CHECK_ACTIVE)]
+    active += [(np.eye(n)[i], x[i] - lo[i])
+               for i in np.flatnonzero(x - lo <= CHECK_ACTIVE * scale)]
+    active += [(-np.eye(n)[i], hi[i] - x[i])
+               for i in np.flatnonzero(hi - x <= CHECK_ACTIVE * scale)]
+    Z, onto = np.eye(n), 0.0
+    if active:
+        A = np.array([a for a, _ in active])       # rows: inward normals
         lam = nnls(A.T, g)[0]
-        binding = A[lam > 1e-12 * max(float(np.linalg.norm(g)), 1e-300)]
-        if binding.size:
-            _, sv, vt = np.linalg.svd(binding)
+        bind = lam > 1e-12 * max(float(np.linalg.norm(g)), 1e-300)
+        # what moving onto a binding limit still gains (the design may be short of it)
+        onto = float(np.sum(lam[bind] * np.maximum([c for _, c in active], 0.0)[bind]))
+        reach = np.arange(len(active)) < int(np.sum(cons <= CHECK_ACTIVE))
+        if n == 3 and np.any(bind & reach):      # curved in a1: the model is not exact
+            return p.value, math.inf
+        if np.any(bind):
+            _, sv, vt = np.linalg.svd(A[bind])
             Z = vt[int(np.sum(sv > 1e-12 * sv[0])):].T
     if Z.shape[1] == 0:                           # a vertex: nothing to move along
-        return p.value, 0.0
+        return p.value, onto
     gz, Hz = Z.T @ g, Z.T @ H @ Z
-    if np.linalg.eigvalsh(Hz)[0] <= 0:
+    if not np.linalg.eigvalsh(Hz)[0] > 0:         # (NaN too)
         return p.value, math.inf
-    return p.value, max(0.0, 0.5 * float(gz @ np.linalg.solve(Hz, gz)))
+    gap = onto + 0.5 * float(gz @ np.linalg.solve(Hz, gz))
+    return p.value, gap if gap >= 0 else math.inf
 
 
 def _limit_message(problem: Problem) -> str:
