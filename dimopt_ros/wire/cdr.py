@@ -100,28 +100,25 @@ class CdrReader:
         return CdrError(f'{self.type_name}.{what}: message ends at byte {self.end}, '
                         f'field needs {need}')
 
+    def _take(self, what: str, size: int) -> int:
+        """The offset of the next ``size``-byte field (aligned to its size from the origin,
+        4 bytes in: after the encapsulation), checked to be there; moves past it."""
+        start = self.pos + (-(self.pos - 4) & (size - 1))
+        if start + size > self.end:
+            raise self._short(what, start + size)
+        self.pos = start + size
+        return start
+
     def u32(self, what: str) -> int:
-        start = self.pos + (-self.pos & 3)        # 4-aligned: the origin, 4, is too
-        if start + 4 > self.end:
-            raise self._short(what, start + 4)
-        self.pos = start + 4
-        value: int = _U32.unpack_from(self.data, start)[0]
+        value: int = _U32.unpack_from(self.data, self._take(what, 4))[0]
         return value
 
     def i32(self, what: str) -> int:
-        start = self.pos + (-self.pos & 3)
-        if start + 4 > self.end:
-            raise self._short(what, start + 4)
-        self.pos = start + 4
-        value: int = _I32.unpack_from(self.data, start)[0]
+        value: int = _I32.unpack_from(self.data, self._take(what, 4))[0]
         return value
 
     def f64(self, what: str) -> float:
-        start = self.pos + (-(self.pos - 4) & 7)
-        if start + 8 > self.end:
-            raise self._short(what, start + 8)
-        self.pos = start + 8
-        value: float = _F64.unpack_from(self.data, start)[0]
+        value: float = _F64.unpack_from(self.data, self._take(what, 8))[0]
         return value
 
     def boolean(self, what: str) -> bool:
