@@ -250,7 +250,7 @@ class Client:
         self.node = ros.node('bench_client', namespace)
         self.result_at: dict = {}           # run id -> perf_counter when its result came
         self.node.create_subscription(T.RESULT.type, T.RESULT.name, self._on_result,
-                                      T.RESULT_LISTENER_QOS)
+                                      T.RESULT.qos)
         self.action = ActionClient(self.node, Optimize, T.ACTION)
         self._params: dict = {}
         ros.spin_until(self.action.server_is_ready, what=f'{namespace}/{T.ACTION}',

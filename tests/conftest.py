@@ -175,7 +175,7 @@ class Client:
         self.node.create_subscription(T.STATUS.type, T.STATUS.name, self.status.append,
                                       T.STATUS.qos)
         self.node.create_subscription(T.RESULT.type, T.RESULT.name, self.results.append,
-                                      T.RESULT_LISTENER_QOS)
+                                      T.RESULT.qos)
         self.request_pub = self.node.create_publisher(T.RUN_REQUEST.type, T.RUN_REQUEST.name,
                                                       T.RUN_REQUEST.qos)
         self.client = OptimizerClient(self.node, ros.executor, lambda: ros.watch())
@@ -201,6 +201,14 @@ class Client:
         future = pc.set_parameters([Parameter(k, value=v) for k, v in values.items()])
         self.ros.spin_until(future.done, what='the parameter answer')
         return future.result().results
+
+    def matched(self) -> None:
+        """Until a request is answered on the result topic: then both topics are matched
+        both ways (before, a request may be lost, and of a burst of results all but the
+        last, latched, one). The request is refused at once (a bad run id)."""
+        from dimopt_msgs.msg import RunRequest
+        out = self.request(RunRequest(run_id='..'))
+        assert not out['success'], out
 
     def request(self, msg, timeout: float = 120.0) -> dict:
         """A RunRequest (re-sent until the optimiser listens); its result on the topic."""

@@ -230,8 +230,7 @@ def test_5_huge_ids_and_paths_are_rejected_before_use_or_storage(shared):
 
 def test_11_every_request_is_answered_also_in_a_burst_and_when_refused(shared):
     ids = [f'burst-{k}' for k in range(20)]
-    shared.ros.spin_until(lambda: shared.request_pub.get_subscription_count() > 0,
-                          what='optimizer_node to listen')
+    shared.matched()
     for run_id in ids:
         shared.request_pub.publish(RunRequest(run_id=run_id))
     for run_id in ids:
@@ -249,8 +248,7 @@ def test_11_every_request_is_answered_also_in_a_burst_and_when_refused(shared):
 def test_11_a_full_queue_says_so(procs, ros):
     procs.loop(max_queue=1, timeout=2.0)
     client = Client(ros)
-    client.ros.spin_until(lambda: client.request_pub.get_subscription_count() > 0,
-                          what='optimizer_node to listen')
+    client.matched()
     for k in range(6):
         client.request_pub.publish(RunRequest(run_id=f'q-{k}'))
     outs = [client.result(f'q-{k}') for k in range(6)]

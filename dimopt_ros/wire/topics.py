@@ -34,9 +34,9 @@ REQUEST_QOS = _qos(100, DurabilityPolicy.VOLATILE)          # a burst of run req
 # the joint-state stream and status: deep (a round's answers are thousands of samples)
 STREAM_QOS = _qos(20_000, DurabilityPolicy.VOLATILE)
 RECORD_QOS = STREAM_QOS                                     # what the optimiser takes
-# a listener of the results that wants every one (a burst of refused requests is answered
-# at once; a reader of depth 1 keeps only the last); the latched last one all the same
-RESULT_LISTENER_QOS = _qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
+# the results: every one of a burst (refused requests are answered at once; a writer or a
+# reader of depth 1 keeps only the last), the last 100 to a late joiner
+RESULTS_QOS = _qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ JOINT_STATES = Topic('dimopt/joint_states', JointState, STREAM_QOS)
 LOOP_TOPICS = (CANDIDATES, PROFILES, JOINT_STATES)
 # runs asked for and answered (and the action, below)
 STATUS = Topic('dimopt/status', OptimizationStatus, STREAM_QOS)
-RESULT = Topic('dimopt/result', OptimizationResult, LATCHED_QOS)
+RESULT = Topic('dimopt/result', OptimizationResult, RESULTS_QOS)
 RUN_REQUEST = Topic('dimopt/run_request', RunRequest, REQUEST_QOS)
 RUN_TOPICS = (STATUS, RESULT, RUN_REQUEST)
 # the design, for RViz and Foxglove
