@@ -21,7 +21,8 @@ b. recording: the same global run not recorded, recorded without the joint-state
 c. ablations, each mechanism off in a loop of its own against the baseline loop: how
    much longer a run takes without it (the project keeps a speed mechanism only if it
    buys >= 5 %): the hot-path thread (hot_path_thread:=false on the dynamics node and the
-   optimiser), our CDR codec (wire_codec:=rclpy on both), the optimum's check by its
+   optimiser), candidate batches (batches:=false on the optimiser: a DesignCandidate and a
+   TorqueProfile per design), our CDR codec (wire_codec:=rclpy on both), the optimum's check by its
    quadratic model (verify:=search: a local search from every optimum), the recorder process
    (recorder:=inline on the optimiser; recorded runs, with and without the streams, and
    4 goals sent at once), the allocator setting (DIMOPT_MALLOC_TUNING=0 for the node
@@ -242,6 +243,8 @@ class Bench:
             ('placement alone (a second default loop: the A/A control)', {}, None, None, 101),
             ('hot-path thread (hot_path_thread:=false on both)',
              {'hot_path_thread': False}, {'hot_path_thread': False}, None, 101),
+            ('candidate batches (batches:=false: a message per design each way)',
+             {'batches': False}, None, None, 101),
             ('CDR codec (wire_codec:=rclpy on both)', {'wire_codec': 'rclpy'},
              {'wire_codec': 'rclpy'}, None, 101),
             ('optimum check by the quadratic model (verify:=search: a local search always)',

@@ -388,22 +388,31 @@ class LocalSearch:
         self.digest = path_digest(path)
         node = self.node = loop.ros.node('bench_search', loop.namespace)
         self.pub = node.create_publisher(T.CANDIDATES.type, T.CANDIDATES.name, T.CANDIDATES.qos)
+        self.batch_pub = node.create_publisher(T.CANDIDATE_BATCHES.type,
+                                               T.CANDIDATE_BATCHES.name, T.CANDIDATE_BATCHES.qos)
         cands = node.resolve_topic_name(T.CANDIDATES.name)
         profiles = node.resolve_topic_name(T.PROFILES.name)
         self.nodes = lambda: dynamics_nodes(node, cands, profiles)
+        self.batch_nodes = lambda: dynamics_nodes(
+            node, node.resolve_topic_name(T.CANDIDATE_BATCHES.name),
+            node.resolve_topic_name(T.PROFILE_BATCHES.name))
         self.handshake = Handshake()
         self.evaluator = None
         self.codec = CdrCodec
-        self.lane = Lane(node, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
-                         self._on_profiles, True)
+        from dimopt_ros.wire.batches import read_profile_batch
+        self.lanes = [Lane(node, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
+                           lambda b: self._on_profiles(b, lambda d: [CdrCodec.read_profile(d)],
+                                                       False), True),
+                      Lane(node, T.PROFILE_BATCHES.type, T.PROFILE_BATCHES.name, T.RECORD_QOS,
+                           lambda b: self._on_profiles(b, read_profile_batch, True), True)]
+        self.lane = self.lanes[0]
 
-    def _on_profiles(self, batch: list) -> None:
+    def _on_profiles(self, batch: list, read, batched: bool) -> None:
         for data in batch:
-            p = self.codec.read_profile(data)
-            if not self.handshake.on_profile(p.run_id, p.evaluator, p.candidate_id,
-                                             p.reason) and \
-                    self.evaluator is not None:
-                self.evaluator.on_profile(p)
+            taken = [p for p in read(data) if not self.handshake.on_profile(
+                p.run_id, p.evaluator, p.candidate_id, p.reason, batched)]
+            if taken and self.evaluator is not None:
+                self.evaluator.on_profiles(taken)
 
     def problem(self, run_id: str, settings, observer=None):
         """A Problem whose evaluator is the loop's dynamics nodes (after a handshake)."""
@@ -414,15 +423,20 @@ class LocalSearch:
         nodes = self.handshake.wait(run_id, 30.0, self.nodes,
                                     lambda: self.lane.sub.get_publisher_count() > 0,
                                     self.pub.publish, at_least=want,
-                                    paths=[(self.loop.path_ids[0], self.digest)])
+                                    paths=[(self.loop.path_ids[0], self.digest)],
+                                    batch_nodes=self.batch_nodes,
+                                    publish_batch=self.batch_pub.publish)
         if nodes is None:
             raise RuntimeError(f'{self.loop.namespace}: no dynamics node answered the ping')
         self.evaluator = GraphEvaluator(run_id, [(self.loop.path_ids[0], self.digest,
                                                   self.path)], self.material,
                                         settings.objective, self.pub.publish, self.nodes,
-                                        5.0, 3, nodes)
+                                        5.0, 3, nodes,
+                                        publish_batch=lambda data, _: self.batch_pub.publish(data),
+                                        batched=self.handshake.batched)
         return Problem(Task((TaskPath(self.path, 1.0),)), self.material, settings,
                        self.evaluator, observer=observer)
 
     def close(self) -> None:
-        self.lane.close()
+        for lane in self.lanes:
+            lane.close()

@@ -12,6 +12,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CartesianPath.msg"
   "msg/DesignCandidate.msg"
   "msg/TorqueProfile.msg"
+  "msg/CandidateBatch.msg"
+  "msg/ProfileBatch.msg"
   "msg/OptimizationStatus.msg"
   "msg/OptimizationResult.msg"
   "msg/RunRequest.msg"

@@ -48,6 +48,32 @@ def test_a_goal_runs_on_the_trajectory_nodes_path_as_in_process(shared):
     assert len(out['paths']) == 1 and len(out['paths'][0]['peak_torque']) == 3
 
 
+def test_batches_and_a_message_per_design_give_the_same_run(shared):
+    """The default sends a round's candidates for a node as one CandidateBatch and takes
+    one ProfileBatch back; batches:=false sends a DesignCandidate per design: the same
+    optimum, evaluations and rounds, and the same recording (a DesignCandidate and a
+    TorqueProfile per evaluation, either way)."""
+    from dimopt_ros.recording.reader import read_bag
+    batched = shared.optimize(run_id='batched')
+    assert all(r.successful for r in shared.set_params('optimizer_node', batches=False))
+    try:
+        single = shared.optimize(run_id='single')
+    finally:
+        shared.set_params('optimizer_node', batches=True)
+    assert batched['success'] and single['success'], (batched['message'], single['message'])
+    assert batched['links'] == single['links'] and batched['objective'] == single['objective']
+    assert (batched['evaluations'], batched['rounds']) == (single['evaluations'],
+                                                           single['rounds'])
+    for out in (batched, single):
+        assert len(out['evaluations_per_node']) == 2           # both nodes took designs
+        bag = read_bag(shared.finished(out['recording']))
+        assert len(bag.ending('dimopt/candidates')) == out['evaluations']
+        profiles = [m.decoded for m in bag.ending('dimopt/torque_profiles')]
+        assert len(profiles) == out['evaluations']
+        assert sorted(p.candidate_id for p in profiles) == \
+            sorted(m.decoded.candidate_id for m in bag.ending('dimopt/candidates'))
+
+
 def test_unset_request_fields_take_the_optimisers_parameters(shared):
     """`ros2 topic pub /dimopt/run_request dimopt_msgs/msg/RunRequest '{run_id: x}'` with
     the optimiser at gravity:=9.81 seed:=7 runs with g = 9.81 and seed 7."""

@@ -19,6 +19,7 @@ from dimopt_ros.core.evaluate import Material
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.recording.reader import read_bag
 from dimopt_ros.wire import topics as T
+from dimopt_ros.wire.batches import read_batch
 from dimopt_ros.wire.codec import CdrCodec
 from dimopt_ros.wire.goals import run_settings
 from dimopt_ros.wire.paths import path_to_msg
@@ -81,9 +82,19 @@ class Rogue:
                                               T.PROFILES.qos)
         self.node.create_subscription(T.CANDIDATES.type, T.CANDIDATES.name, self._on,
                                       T.CANDIDATES.qos, raw=True)
+        # it hears the batches sent to the others too (and answers their designs one by
+        # one; it publishes no ProfileBatch, so it is never sent batches itself)
+        self.node.create_subscription(T.CANDIDATE_BATCHES.type, T.CANDIDATE_BATCHES.name,
+                                      self._on_batch, T.CANDIDATE_BATCHES.qos, raw=True)
+
+    def _on_batch(self, data: bytes) -> None:
+        for c in read_batch(data).candidates():
+            self._handle(c)
 
     def _on(self, data: bytes) -> None:
-        c = CdrCodec.read_candidate(data)
+        self._handle(CdrCodec.read_candidate(data))
+
+    def _handle(self, c) -> None:
         if c.run_id.endswith('#ping'):          # ready, as a dynamics node would say
             if self.mode in ('liar', 'nan', 'flat') and c.evaluator == self.name:
                 self.pub.publish(profile_cdr(infeasible(c, self.name, 'ping')))

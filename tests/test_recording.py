@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,8 @@ from dimopt_ros.recording.process import Recorders
 from dimopt_ros.recording.qos import qos_yaml
 from dimopt_ros.recording.reader import read_bag
 from dimopt_ros.wire import topics as T
+from dimopt_ros.wire.batches import read_profile_batch
+from dimopt_ros.wire.profiles import profile_to_msg
 
 
 def rosbags_read(path):
@@ -66,42 +69,48 @@ def same(ros_msg, obj) -> bool:
 def recorded(shared):
     """A run of the shared loop, recorded, with the answers and streams a probe heard."""
     node = shared.ros.node('listener')
-    live = {'profiles': [], 'joint_states': []}
+    # kept by run id (a joint state's frame is '<run id>/<candidate id>'): the waits below
+    # look at one run's share, not at every message heard so far
+    profiles: dict = defaultdict(list)
+    states: dict = defaultdict(list)
+
+    def heard(data: bytes) -> None:
+        """A ProfileBatch (a round of many designs; one design is answered on its own): the
+        TorqueProfile of each design."""
+        for p in read_profile_batch(data):
+            profiles[p.run_id].append(profile_to_msg(p))
     subs = [node.create_subscription(T.PROFILES.type, T.PROFILES.name,
-                                     live['profiles'].append, T.PROFILES.qos),
+                                     lambda p: profiles[p.run_id].append(p), T.PROFILES.qos),
+            node.create_subscription(T.PROFILE_BATCHES.type, T.PROFILE_BATCHES.name, heard,
+                                     T.PROFILE_BATCHES.qos, raw=True),
             node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.name,
-                                     live['joint_states'].append, T.RECORD_QOS)]
+                                     lambda j: states[j.header.frame_id.split('/')[0]].append(j),
+                                     T.RECORD_QOS)]
     shared.ros.spin_until(lambda: all(s.get_publisher_count() >= 2 for s in subs),
                           what='the dynamics nodes\' answers and streams')
     # matched on this side does not mean matched on the nodes' side yet: runs first,
     # until one's answers are all heard, from both nodes
-
-    def heard(run_id: str) -> list:
-        return [p for p in live['profiles'] if p.run_id == run_id]
     for k in range(10):
         warm = shared.optimize(run_id=f'rec-warm-{k}', settings=None)
         try:
-            shared.ros.spin_until(lambda: len(heard(f'rec-warm-{k}')) >= warm['evaluations'],
+            shared.ros.spin_until(lambda: len(profiles[f'rec-warm-{k}']) >= warm['evaluations'],
                                   timeout=5.0, what='a first run\'s answers')
         except AssertionError:
             continue
-        if len({p.evaluator for p in heard(f'rec-warm-{k}')}) >= 2:
+        if len({p.evaluator for p in profiles[f'rec-warm-{k}']}) >= 2:
             break
     else:
         raise AssertionError('no run of 10 was heard whole by the listener')
     out = shared.optimize(run_id='rec', settings=None)
     path = shared.finished(out['recording'])
-    ours = [p for p in live['profiles'] if p.run_id == 'rec']
-    shared.ros.spin_until(lambda: len([p for p in live['profiles'] if p.run_id == 'rec'])
-                          >= out['evaluations'], what='every answer heard live')
-    rows = sum(len(p.torques) // 3 for p in live['profiles'] if p.run_id == 'rec' and
-               p.feasible)
-    shared.ros.spin_until(lambda: len([j for j in live['joint_states']
-                                       if j.header.frame_id.startswith('rec/')]) >= rows,
+    shared.ros.spin_until(lambda: len(profiles['rec']) >= out['evaluations'],
+                          what='every answer heard live')
+    rows = sum(len(p.torques) // 3 for p in profiles['rec'] if p.feasible)
+    shared.ros.spin_until(lambda: len(states['rec']) >= rows,
                           what='every joint state heard live')
-    ours = [p for p in live['profiles'] if p.run_id == 'rec']
-    states = [j for j in live['joint_states'] if j.header.frame_id.startswith('rec/')]
-    return out, path, ours, states, shared
+    for sub in subs:        # the nodes stream joint states only while someone listens
+        node.destroy_subscription(sub)
+    return out, path, list(profiles['rec']), list(states['rec']), shared
 
 
 def test_a_recording_reads_back_with_an_independent_reader(recorded):

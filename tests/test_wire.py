@@ -10,12 +10,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 
-from dimopt_msgs.msg import DesignCandidate, TorqueProfile
+from dimopt_msgs.msg import CandidateBatch, DesignCandidate, ProfileBatch, TorqueProfile
 from sensor_msgs.msg import JointState
 
 from dimopt_ros.core.errors import DimoptError, InvalidParameterError
 from dimopt_ros.core.evaluate import Material, evaluate
 from dimopt_ros.core.trajectory import PathSpec, make_path
+from dimopt_ros.core.score import evaluate_rows
+from dimopt_ros.nodes.optimizer_io import exact
+from dimopt_ros.wire.batches import (MAX_DESIGNS, Answers, batch_cdr, check_batch_ids,
+                                     profile_batch_cdr, read_batch, read_profile_batch,
+                                     refused_batch_cdr)
 from dimopt_ros.wire.candidates import (CandidateData, Want, candidate_cdr, candidate_from_msg,
                                         candidate_to_msg, candidate_values, check_ids,
                                         read_candidate)
@@ -159,7 +164,7 @@ def test_candidate_ids_are_checked():
 @FUZZ
 @given(st.binary(max_size=600))
 def test_any_bytes_decode_or_raise_a_cdr_error(data):
-    for read in (read_candidate, read_profile, read_path):
+    for read in (read_candidate, read_profile, read_path, read_batch, read_profile_batch):
         try:
             read(b'\x00\x01\x00\x00' + data)
         except CdrError:
@@ -186,5 +191,108 @@ def test_a_corrupted_candidate_or_profile_decodes_or_raises_a_dimopt_error(at, b
     p[(at * 7) % len(p)] = byte
     try:
         check_profile(read_profile(bytes(p)), PATH.samples, Want())
+    except DimoptError:
+        pass
+
+
+BATCH = np.array([[1.0, 1.0, 0.9], [0.5, 0.2, 0.2], [1.1, 0.9, 0.8]])    # the 2nd: too short
+
+
+def _batch_answer(want: Want) -> tuple:
+    """A CandidateBatch of BATCH and its ProfileBatch (as a dynamics node answers it)."""
+    data = batch_cdr('run-1', [5, 6, 9], BATCH, MATERIAL, 'path-1', 'abc', '/dyn', want,
+                     1_700_000_000_123_456_789)
+    b = read_batch(data)
+    links, material = b.values()
+    ev, sc = evaluate_rows(PATH, links, material, want.objective, want.gradient,
+                           want.jacobians)
+    out = profile_batch_cdr(b.head, b.ids, links, '/dyn', PATH.samples, Answers(
+        sc.feasible, sc.reasons, sc.value, sc.peak, sc.gradient, ev.tau, ev.q, ev.qd, ev.qdd,
+        ev.dtau), PATH.times, 42)
+    return data, b, ev, sc, out
+
+
+@pytest.mark.parametrize('want', [Want('effort', True, True, True), Want('energy'),
+                                  Want('peak', True)])
+def test_a_batch_is_its_designs_single_messages(want):
+    """A CandidateBatch reads back as one DesignCandidate per design, and its ProfileBatch
+    as the TorqueProfile each would have been answered with, byte for byte; rclpy reads and
+    writes both as we do."""
+    data, b, ev, sc, out = _batch_answer(want)
+    assert sc.feasible[0] and not sc.feasible[1]        # both kinds of answer
+    for i, c in enumerate(b.candidates()):
+        single = read_candidate(candidate_cdr('run-1', [5, 6, 9][i], BATCH[i], MATERIAL,
+                                              'path-1', 'abc', '/dyn', want,
+                                              1_700_000_000_123_456_789))
+        assert c._replace(link_lengths=0, payload_inertia=0) == \
+            single._replace(link_lengths=0, payload_inertia=0)
+        np.testing.assert_array_equal(c.link_lengths, single.link_lengths)
+    got = read_profile_batch(out)
+    for i, c in enumerate(b.candidates()):
+        one = answer(c, '/dyn', PATH.samples, ev.tau[i], sc.value[i],
+                     None if sc.gradient is None else sc.gradient[i], sc.peak[i],
+                     bool(sc.feasible[i]), sc.reasons[i], PATH.times, ev.q[i], ev.qd[i],
+                     ev.qdd[i], None if ev.dtau is None else ev.dtau[i], 42)
+        assert profile_cdr(got[i]) == profile_cdr(one)
+    assert got[1].reason and not got[1].torques.size
+    again = read_batch(exact(deserialize_message(data, CandidateBatch)))
+    assert again.head._replace(link_lengths=0, payload_inertia=0) == \
+        b.head._replace(link_lengths=0, payload_inertia=0)
+    assert [profile_cdr(p) for p in read_profile_batch(
+        exact(deserialize_message(out, ProfileBatch)))] == [profile_cdr(p) for p in got]
+
+
+def test_a_refused_batch_answers_every_design_with_the_reason():
+    b = read_batch(batch_cdr('run-1#ping', [0, 1], BATCH[:2], MATERIAL, 'p'))
+    got = read_profile_batch(refused_batch_cdr(b.head, b.ids, b.links, '/dyn', 'ping'))
+    assert [(p.candidate_id, p.feasible, p.reason) for p in got] == \
+        [(0, False, 'ping'), (1, False, 'ping')]
+
+
+@pytest.mark.parametrize('ids, links, needle', [
+    ([], np.zeros((0, 3)), 'designs'), ([1, 2], BATCH[:1], 'link_lengths'),
+    (list(range(MAX_DESIGNS + 1)), np.ones((MAX_DESIGNS + 1, 3)), 'designs')])
+def test_a_malformed_batch_is_refused_naming_the_field(ids, links, needle):
+    w = batch_cdr('r', ids, np.asarray(links).reshape(-1), MATERIAL, 'p')
+    with pytest.raises(CdrError, match=needle):
+        read_batch(w)
+
+
+def test_a_batch_with_a_bad_design_or_repeated_ids_is_refused_naming_it():
+    b = read_batch(batch_cdr('r', [1, 2, 3], [[1, 1, 1], [1, -1, 1], [1, 1, 1]], MATERIAL, 'p'))
+    with pytest.raises(InvalidParameterError, match=r'link_lengths\[4\]'):
+        b.values()
+    with pytest.raises(InvalidParameterError, match='candidate_ids'):
+        check_batch_ids(read_batch(batch_cdr('r', [1, 1], BATCH[:2], MATERIAL, 'p')))
+
+
+@pytest.mark.parametrize('field', ['objective', 'peak_torque', 'torques', 'reasons'])
+def test_a_profile_batch_of_sizes_that_do_not_fit_is_refused(field):
+    _, b, ev, sc, out = _batch_answer(Want())
+    msg = deserialize_message(out, ProfileBatch)
+    setattr(msg, field, list(getattr(msg, field))[:-1])
+    with pytest.raises(CdrError, match=field if field != 'reasons' else 'reasons'):
+        read_profile_batch(exact(msg))
+
+
+@FUZZ
+@given(st.integers(0, 4000), st.integers(0, 255))
+def test_a_corrupted_batch_decodes_or_raises_a_dimopt_error(at, byte):
+    """Flipping any byte of a valid batch or its answer: read and check as the nodes do."""
+    data, _, _, _, out = _batch_answer(Want('effort', True))
+    d = bytearray(data)
+    d[at % len(d)] = byte
+    try:
+        b = read_batch(bytes(d))
+        check_batch_ids(b)
+        b.values()
+        check_ids(b.head)
+    except DimoptError:
+        pass
+    o = bytearray(out)
+    o[(at * 7) % len(o)] = byte
+    try:
+        for p in read_profile_batch(bytes(o)):
+            check_profile(p, PATH.samples, Want('effort', True))
     except DimoptError:
         pass

@@ -98,8 +98,8 @@ def check_value(name: str, value: Any, spec: Spec, kind: type) -> Any:
             items = tuple(value)
         except TypeError:
             raise InvalidParameterError(name, value, 'must be a list of numbers') from None
-        return tuple(check_value(f'{name}[{i}]', v, dataclasses.replace(spec, optional=False),
-                                 float) for i, v in enumerate(items))
+        each = dataclasses.replace(spec, optional=False)
+        return tuple(check_value(f'{name}[{i}]', v, each, float) for i, v in enumerate(items))
     if isinstance(value, (bool, np.bool_)):
         raise InvalidParameterError(name, value, 'must be a real number')
     v = finite(name, value)

@@ -136,6 +136,9 @@ class LoopSettings:
                                      unit='s', lo=0.0, hi=60.0)
     hot_path_thread: bool = setting(True, **HOT_PATH_THREAD)
     wire_codec: str = setting('cdr', **WIRE_CODEC)
+    batches: bool = setting(True, 'send a round\'s candidates for one dynamics node and path '
+                            'in one CandidateBatch, to nodes that take them (false: a '
+                            'DesignCandidate each)')
 
     def __post_init__(self) -> None:
         check_settings(self)

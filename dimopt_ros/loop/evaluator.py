@@ -2,7 +2,9 @@
 
 :class:`GraphEvaluator` is called by the core's search (from the run's worker thread) with
 a round of designs; it publishes one DesignCandidate per design and path of the task,
-spread over the dynamics nodes it sees, and blocks until every answer is in. An answer
+spread over the dynamics nodes it sees (to a node that answered the handshake's batch
+ping: one CandidateBatch per path for the designs it is given, when more than one; re-sends
+go one by one), and blocks until every answer is in. An answer
 is taken only if it is for a candidate of this round (run id, candidate id), from the
 node it was addressed to, for the same design and path, of the sizes the path needs,
 finite, and with an objective that its own torques give; anything else is counted and
@@ -30,6 +32,7 @@ import numpy as np
 from ..core.errors import DimoptError, EvaluationError
 from ..core.objective import objective
 from ..core.score import PathScores
+from ..wire.batches import batch_cdr
 from ..wire.candidates import Want
 from ..wire.codec import CdrCodec
 from ..wire.profiles import check_profile, stack
@@ -55,16 +58,21 @@ class GraphEvaluator:
     def __init__(self, run_id: str, paths: list, material, objective_name: str,
                  publish: Callable[[bytes], None], evaluators: Callable[[], list],
                  timeout: float, retries: int, nodes: Optional[list] = None,
-                 accepted: Callable[[bytes], None] = lambda data: None,
-                 idle: Callable[[], None] = lambda: None, codec=CdrCodec) -> None:
+                 accepted: Callable = lambda p: None,
+                 idle: Callable[[], None] = lambda: None, codec=CdrCodec,
+                 publish_batch: Optional[Callable] = None, batched=()) -> None:
         """``paths``: the task's ``[(path id, digest, Path)]``; ``nodes``: the dynamics
-        nodes just seen (the handshake's), if known; ``accepted(bytes)``: each answer
-        taken (to record it); ``idle()``: work to do once a round is out."""
+        nodes just seen (the handshake's), if known; ``accepted(ProfileData)``: each
+        answer taken (to record it); ``idle()``: work to do once a round is out;
+        ``batched``: the nodes sent CandidateBatches, by ``publish_batch(bytes, singles)``
+        (``singles()``: the batch's designs as DesignCandidate bytes, to record them)."""
         self.run_id, self.paths, self.material = run_id, paths, material
         self.objective_name = objective_name
         self._publish, self._evaluators = publish, evaluators
         self.timeout, self.retries = timeout, retries
         self._accepted, self._idle, self._codec = accepted, idle, codec
+        self._publish_batch = publish_batch
+        self._batched = set(batched) if publish_batch is not None else set()
         self._cond = threading.Condition()
         self._sent: dict = {}                  # candidate id -> _Sent (this round)
         self._missing = 0
@@ -82,23 +90,34 @@ class GraphEvaluator:
     # -- from the lane's thread ------------------------------------------------------
     def on_profile(self, p) -> bool:
         """Take or ignore one answer (ProfileData); True if taken."""
+        return bool(self.on_profiles([p]))
+
+    def on_profiles(self, answers: list) -> list:
+        """Take or ignore answers (ProfileData, e.g. a ProfileBatch's); the ones taken.
+        Their objectives are checked against their torques together, path by path."""
         with self._cond:
-            why = self._check(p)
-            if why:
-                self.ignored[why] += 1
-                return False
-            sent = self._sent[p.candidate_id]
-            sent.answer = p
-            self.counts[p.evaluator] += 1
-            self._suspect.discard(p.evaluator)
-            self._missing -= 1
-            if self._missing == 0:       # wake the search once, not once per answer
+            ok, seen = [], set()
+            for p in answers:
+                why = self._check(p) or ('duplicate' if p.candidate_id in seen else '')
+                if why:
+                    self.ignored[why] += 1
+                    continue
+                seen.add(p.candidate_id)
+                ok.append(p)
+            taken = self._objectives_match(ok)
+            for p in taken:
+                self._sent[p.candidate_id].answer = p
+                self.counts[p.evaluator] += 1
+                self._suspect.discard(p.evaluator)
+                self._missing -= 1
+            if taken and self._missing == 0:    # wake the search once, not once per answer
                 self._cond.notify_all()
-        self._accepted(p.raw)
-        return True
+        for p in taken:
+            self._accepted(p)
+        return taken
 
     def _check(self, p) -> str:
-        """Why answer ``p`` is not taken ('' if it is)."""
+        """Why answer ``p`` is not taken ('' if it may be, its objective aside)."""
         if p.run_id != self.run_id:
             return 'foreign'
         sent = self._sent.get(p.candidate_id)
@@ -114,22 +133,37 @@ class GraphEvaluator:
             return 'mismatched'
         try:
             check_profile(p, path.samples, self._want_now)
-            if p.feasible:
-                self._objective_matches(p, path)
         except DimoptError:
-            self._suspect.add(p.evaluator)
-            self._malformed.append(p.candidate_id)
-            self._cond.notify_all()
+            self._malformed_answer(p)
             return 'malformed'
         return ''
 
-    def _objective_matches(self, p, path) -> None:
-        n = path.samples
-        qd = p.velocities.reshape(1, n, 3) if p.velocities.size else None
-        v, _ = objective(self.objective_name, path.times, p.torques.reshape(1, n, 3), qd)
-        if not abs(float(v[0]) - p.objective) <= MATCH * max(1.0, abs(float(v[0]))):
-            raise DimoptError(f'objective {p.objective!r} is not what its torques give '
-                              f'({float(v[0])!r})')
+    def _malformed_answer(self, p) -> None:
+        self._suspect.add(p.evaluator)
+        self._malformed.append(p.candidate_id)
+        self._cond.notify_all()
+
+    def _objectives_match(self, answers: list) -> list:
+        """The answers whose objective is what their own torques give (the others are
+        counted malformed), the feasible ones of a path checked in one call."""
+        out = [p for p in answers if not p.feasible]
+        for k in {self._sent[p.candidate_id].k for p in answers}:
+            path = self.paths[k][2]
+            mine = [p for p in answers if p.feasible and self._sent[p.candidate_id].k == k]
+            if not mine:
+                continue
+            n = path.samples
+            tau = stack(mine, 'torques', n, 3)
+            qd = stack(mine, 'velocities', n, 3) if self.objective_name == 'energy' else None
+            assert tau is not None          # check_profile: every feasible answer has them
+            v, _ = objective(self.objective_name, path.times, tau, qd)
+            for p, value in zip(mine, v):
+                if abs(float(value) - p.objective) <= MATCH * max(1.0, abs(float(value))):
+                    out.append(p)
+                else:
+                    self.ignored['malformed'] += 1
+                    self._malformed_answer(p)
+        return out
 
     def cancel(self) -> None:
         with self._cond:
@@ -157,10 +191,22 @@ class GraphEvaluator:
         self._rr += 1
         return choices[self._rr % len(choices)]
 
-    def _send(self, cid: int, sent: _Sent) -> None:
+    def _encode(self, cid: int, sent: _Sent):
         path_id, digest, _ = self.paths[sent.k]
-        self._publish(self._codec.candidate(self.run_id, cid, sent.links, self.material,
-                                            path_id, digest, sent.node, self._want_now))
+        return self._codec.candidate(self.run_id, cid, sent.links, self.material,
+                                     path_id, digest, sent.node, self._want_now)
+
+    def _send(self, cid: int, sent: _Sent) -> None:
+        self._publish(self._encode(cid, sent))
+
+    def _send_batch(self, node: str, k: int, items: list) -> None:
+        """Candidates ``items`` [(id, _Sent)] of path ``k`` as one batch to ``node``."""
+        assert self._publish_batch is not None      # a node is batched only then
+        path_id, digest, _ = self.paths[k]
+        self._publish_batch(
+            batch_cdr(self.run_id, [c for c, _ in items], np.array([s.links for _, s in items]),
+                      self.material, path_id, digest, node, self._want_now),
+            lambda: [self._encode(c, s) for c, s in items])
 
     def __call__(self, links, request) -> list:
         """One round: designs ``links`` (D x 3) on every path of the task; one PathScores
@@ -178,8 +224,17 @@ class GraphEvaluator:
             self._missing = len(self._sent)
             order = list(self._sent.items())
         try:
+            groups: dict = {}           # (node, path) -> its candidates, sent as a batch
             for cid, sent in order:
-                self._send(cid, sent)
+                if sent.node in self._batched:
+                    groups.setdefault((sent.node, sent.k), []).append((cid, sent))
+                else:
+                    self._send(cid, sent)
+            for (node, k), items in groups.items():
+                if len(items) > 1:
+                    self._send_batch(node, k, items)
+                else:          # one design: its own message is as quick (and simpler)
+                    self._send(*items[0])
             self._idle()           # e.g. the last round's status, while the nodes work
             self._wait(names)
             return [self._scores(k, links, request) for k in range(len(self.paths))]

@@ -4,16 +4,19 @@ the run's paths yet. Each dynamics node gets a ping per path of the run (a candi
 run ``<run id>#ping`` addressed to it, candidate id = the path's index, naming the path and
 its digest); it is ready once it answered every one of them with the reason ``ping`` (an
 answer with another reason, e.g. an unknown path, is a node not ready yet: pinged again).
+A node that takes candidate batches is also pinged by a batch of one design: once it
+answers that too, the batch route is matched as well (:attr:`Handshake.batched`).
 """
 from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Optional, Sequence
+from typing import Callable, Collection, Optional, Sequence
 
 import numpy as np
 
 from ..core.evaluate import Material
+from ..wire.batches import batch_cdr
 from ..wire.candidates import candidate_cdr
 
 
@@ -37,17 +40,23 @@ class Handshake:
         self.answers: set = set()        # nodes that answered every ping 'ping'
         self._paths: list = []           # the run's (path id, digest)
         self._ready: dict = {}           # node -> indices of the paths it holds
+        self.batched: set = set()        # nodes that answered a ping sent as a batch
+        self._batch_pinged: set = set()  # nodes sent one (ready once they answered it too)
         self.event = threading.Event()   # set by each answer
 
     def on_profile(self, run_id: str, evaluator: str, candidate_id: int = 0,
-                   reason: str = 'ping') -> bool:
-        """True if this answer (its run id, evaluator, candidate id, reason) is a ping's."""
+                   reason: str = 'ping', batch: bool = False) -> bool:
+        """True if this answer (its run id, evaluator, candidate id, reason; ``batch``: of
+        a ProfileBatch) is a ping's."""
         if not self.run_id or run_id != self.run_id:
             return False
         if reason == 'ping' and 0 <= candidate_id < max(1, len(self._paths)):
-            held = self._ready.setdefault(evaluator, set())
-            held.add(candidate_id)
-            if len(held) >= len(self._paths):
+            if batch:
+                self.batched.add(evaluator)
+            else:
+                self._ready.setdefault(evaluator, set()).add(candidate_id)
+            if len(self._ready.get(evaluator, ())) >= len(self._paths) and \
+                    (evaluator not in self._batch_pinged or evaluator in self.batched):
                 self.answers.add(evaluator)
             self.event.set()      # only a node nearer to ready wakes the wait (not 'no')
         return True
@@ -57,16 +66,20 @@ class Handshake:
     def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
              can_ping: Callable[[], bool], publish: Callable,
              cancelled: Callable[[], bool] = lambda: False,
-             at_least: int = 1, paths: Sequence[tuple[str, str]] = ()) -> Optional[list]:
+             at_least: int = 1, paths: Sequence[tuple[str, str]] = (),
+             batch_nodes: Callable[[], Collection[str]] = tuple,
+             publish_batch: Optional[Callable] = None) -> Optional[list]:
         """Ping the dynamics nodes of ``nodes()`` for each of ``paths`` (path id, digest)
         until all of them (at least
         ``at_least``) answered, or ``timeout`` [s] has passed, or ``at_least`` answered and
         the others did not within :data:`GRACE` s: the nodes that answered (a node seen in
-        the graph that does not answer is not sent candidates), or None if none did."""
+        the graph that does not answer is not sent candidates), or None if none did. The
+        nodes of ``batch_nodes()`` are pinged by ``publish_batch`` (when given)."""
         start = time.monotonic()
         deadline, enough = start + timeout, None
         self._paths, self._ready = list(paths), {}
-        self.run_id, self.answers = f'{run_id}#ping', set()
+        self.run_id, self.answers, self.batched = f'{run_id}#ping', set(), set()
+        self._batch_pinged = set()
         try:
             while time.monotonic() < deadline and not cancelled():
                 seen = nodes()
@@ -78,12 +91,19 @@ class Handshake:
                         break
                 if seen and can_ping():
                     self.event.clear()
+                    batching = set(batch_nodes()) if publish_batch is not None else set()
                     for name in seen:
                         held = self._ready.get(name, set())
                         for k, (path_id, digest) in enumerate(self._paths or [('', '')]):
-                            if k not in held:
-                                publish(candidate_cdr(self.run_id, k, self.PING, Material(),
-                                                      path_id, digest, evaluator=name))
+                            if k in held:
+                                continue
+                            publish(candidate_cdr(self.run_id, k, self.PING, Material(),
+                                                  path_id, digest, evaluator=name))
+                            if name in batching and name not in self.batched:
+                                assert publish_batch is not None      # batching is empty
+                                self._batch_pinged.add(name)
+                                publish_batch(batch_cdr(self.run_id, [k], [self.PING],
+                                                        Material(), path_id, digest, name))
                     self.event.wait(0.1)
                     if len(seen) >= at_least and set(seen) <= self.answers:
                         return seen          # all answered: no second graph query

@@ -30,7 +30,7 @@ from ..core.search import Problem, descent_gap, optimize
 from ..core.task import Task, TaskPath
 from ..recording.files import create_exclusive, recording_path
 from ..wire.codec import codec
-from ..wire.profiles import profile_cdr, read_profile
+from ..wire.profiles import profile_cdr
 from ..wire.results import result_msg, status_msg
 from .evaluator import GraphEvaluator
 from .jobs import Job
@@ -59,6 +59,7 @@ class Ports:
     topics: dict                         # key -> (absolute name, type name, qos yaml)
     evaluators: Callable[[], list]
     handshake: Callable                  # (run id, cancelled, paths) -> nodes or None
+    batched: Callable[[], set]           # the nodes of the last handshake sent batches
     paths: PathBook
     trajectory_paths: Callable           # (timeout) -> (path ids, weights)
     recorders: Recorders
@@ -95,8 +96,7 @@ class RunSession:
         """Answers taken from DDS (ProfileData), from the lane's thread."""
         evaluator = self.evaluator
         if evaluator is not None:
-            for p in profiles:
-                evaluator.on_profile(p)
+            evaluator.on_profiles(profiles)
 
     # -- recording -----------------------------------------------------------------------
     def _record(self, key: str, data: bytes) -> None:
@@ -104,12 +104,14 @@ class RunSession:
             topic, type_name, qos = self.ports.topics[key]
             self.recorder.record(topic, type_name, qos, data, time.time_ns())
 
-    def _accepted(self, raw: bytes) -> None:
+    def _accepted(self, p) -> None:
+        """An answer taken (ProfileData): recorded as its TorqueProfile, without the
+        jacobians (derived data); one of a ProfileBatch as the TorqueProfile it stands for."""
         if self.recorder is None:
             return
-        p = read_profile(raw)
-        if p.torque_jacobian.size:                   # derived data: not stored
-            raw = profile_cdr(p._replace(torque_jacobian=np.zeros(0), stamp_ns=p.stamp_ns))
+        raw = p.raw
+        if p.torque_jacobian.size or not raw:
+            raw = profile_cdr(p._replace(torque_jacobian=np.zeros(0)))
         self._record('profiles', raw)
         if p.feasible and self.cfg.loop.record_joint_states == 'all':
             self._stream(p.path_id)
@@ -176,7 +178,7 @@ class RunSession:
                 self.run_id, [(e.path_id, e.digest, e.path) for e in entries], cfg.material,
                 cfg.search.objective, self._send_candidate, ports.evaluators,
                 cfg.loop.timeout, cfg.loop.retries, nodes, self._accepted, self._flush_status,
-                codec(cfg.loop.wire_codec))
+                codec(cfg.loop.wire_codec), self._send_batch, ports.batched())
             task = Task(tuple(TaskPath(e.path, w) for e, w in zip(entries, weights)),
                         torque_limits=cfg.loop.limits())
             self.problem = Problem(task, cfg.material, cfg.search, self.evaluator,
@@ -247,6 +249,14 @@ class RunSession:
         if self.recorder is not None:
             self._record('candidates', out if isinstance(out, bytes) else self.ports.exact(out))
 
+    def _send_batch(self, data: bytes, singles) -> None:
+        """Publish a CandidateBatch (CDR bytes); recorded as its designs' candidates."""
+        self.ports.publish['candidate_batches'](data)
+        if self.recorder is not None:
+            for one in singles():
+                self._record('candidates', one if isinstance(one, bytes) else
+                             self.ports.exact(one))
+
     def _observe(self, problem) -> None:
         """After each round: its status, sent once the next round is out (while the
         dynamics nodes work on it) or when the run ends; feedback, throttled."""
@@ -266,7 +276,8 @@ class RunSession:
             msg = status_msg(self.run_id, *pending, stamp=self.ports.now(),
                              frame_id=self.frame_id)
             self.ports.publish['status'](msg)
-            self._record('status', self.ports.exact(msg))
+            if self.recorder is not None:      # (its exact bytes cost 0.1 ms)
+                self._record('status', self.ports.exact(msg))
 
     def _finish(self, result, message: str, outcome: str, entries: list, weights) -> None:
         """The run's end: final status and result (published at once), then the visuals

@@ -1,8 +1,10 @@
 """dynamics_node: inverse dynamics of design candidates along the task's paths.
 
 Subscribes to ``dimopt/path`` (dimopt_msgs/CartesianPath, latched; paths kept by id and
-digest) and ``dimopt/candidates``. For each candidate meant for it (``evaluator`` empty or
-this node's name) it publishes one ``dimopt/torque_profiles`` answer: the torques, the
+digest), ``dimopt/candidates`` and ``dimopt/candidate_batches``. For each candidate meant
+for it (``evaluator`` empty or this node's name) it publishes one
+``dimopt/torque_profiles`` answer (for a batch: one ``dimopt/profile_batches`` answer for
+its designs, or one per group of them that fits the memory bound): the torques, the
 candidate's objective, its gradient and per-row jacobians if asked, the peak torques,
 feasibility and the reason; and, while someone subscribes, every row as
 sensor_msgs/JointState on ``dimopt/joint_states``. Candidates that arrive together are
@@ -24,6 +26,8 @@ from ..core.errors import DimoptError
 from ..core.score import evaluate_rows
 from ..loop.config import DynamicsSettings
 from ..wire import topics
+from ..wire.batches import (Answers, BatchData, check_batch_ids, profile_batch_cdr,
+                            read_batch, refused_batch_cdr)
 from ..wire.candidates import candidate_values, check_ids
 from ..wire.codec import codec
 from ..wire.joint_states import joint_state_rows, row_stamps
@@ -32,6 +36,12 @@ from ..wire.profiles import answer, infeasible
 from .lane import Lane
 from .main import run_node
 from .params import declare_settings, values
+
+
+# per-row arrays in one ProfileBatch, at most (one design at least): at N = 100 000 a
+# design's answer is 2.4 MB, and one message of many would hold the optimiser's GIL for
+# seconds while it takes them
+ANSWER_BYTES = 1 << 20
 
 
 class DynamicsNode(Node):
@@ -52,9 +62,12 @@ class DynamicsNode(Node):
         self._states = self.create_publisher(
             topics.JOINT_STATES.type, topics.JOINT_STATES.name, topics.JOINT_STATES.qos) \
             if self.settings.stream_joint_states else None
-        self._lane = Lane(self, topics.CANDIDATES.type, topics.CANDIDATES.name,
-                          topics.CANDIDATES.qos, self._on_candidates,
-                          self.settings.hot_path_thread)
+        self._batches = self.create_publisher(topics.PROFILE_BATCHES.type,
+                                              topics.PROFILE_BATCHES.name,
+                                              topics.PROFILE_BATCHES.qos)
+        self._lanes = [Lane(self, t.type, t.name, t.qos, serve, self.settings.hot_path_thread)
+                       for t, serve in ((topics.CANDIDATES, self._on_candidates),
+                                        (topics.CANDIDATE_BATCHES, self._on_batches))]
 
     def _reject(self, kind: str, reason: str) -> None:
         with self._lock:          # from the executor's thread and the lane's
@@ -83,8 +96,47 @@ class DynamicsNode(Node):
         return found[-1] if found else None
 
     def destroy_node(self) -> None:
-        self._lane.close()
+        for lane in self._lanes:
+            lane.close()
         super().destroy_node()
+
+    def _held(self, c) -> str:
+        """A ping's answer: 'ping' if this node holds the path it names."""
+        held = not c.path_id or self._path(c.path_id, c.path_digest) is not None
+        return 'ping' if held else f'unknown path {c.path_id[:80]!r}'
+
+    def _checked_path(self, c):
+        check_ids(c)
+        path = self._path(c.path_id, c.path_digest)
+        if path is None:
+            raise DimoptError(f'unknown path {c.path_id!r}'
+                              + (f' (digest {c.path_digest})' if c.path_digest else ''))
+        return path
+
+    def _on_batches(self, batch: list) -> None:
+        """Every CandidateBatch waiting (CDR bytes): each evaluated as one group."""
+        for data in batch:
+            try:
+                b = read_batch(data)
+            except DimoptError as e:
+                self._reject('candidate batch', str(e))
+                continue
+            c = b.head
+            if c.evaluator and c.evaluator != self.name:
+                continue
+            if c.run_id.endswith('#ping'):
+                self._batches.publish(refused_batch_cdr(c, b.ids, b.links, self.name,
+                                                        self._held(c)))
+                continue
+            try:
+                path = self._checked_path(c)
+                check_batch_ids(b)
+                links, material = b.values()
+            except Exception as e:       # noqa: BLE001 - answered with the reason
+                self._reject('candidate batch', f'{c.run_id[:80]}: {e}')
+                self._batches.publish(refused_batch_cdr(c, b.ids, b.links, self.name, str(e)))
+                continue
+            self._serve(path, material, c.want, list(zip(b.candidates(), links)), b)
 
     def _on_candidates(self, batch: list) -> None:
         """Every candidate waiting (CDR bytes), grouped and evaluated together."""
@@ -98,16 +150,10 @@ class DynamicsNode(Node):
             if c.evaluator and c.evaluator != self.name:
                 continue
             if c.run_id.endswith('#ping'):       # the optimiser's handshake: ready?
-                held = not c.path_id or self._path(c.path_id, c.path_digest) is not None
-                self._send(infeasible(c, self.name, 'ping' if held else
-                                      f'unknown path {c.path_id[:80]!r}'))
+                self._send(infeasible(c, self.name, self._held(c)))
                 continue
             try:
-                check_ids(c)
-                path = self._path(c.path_id, c.path_digest)
-                if path is None:
-                    raise DimoptError(f'unknown path {c.path_id!r}'
-                                      + (f' (digest {c.path_digest})' if c.path_digest else ''))
+                path = self._checked_path(c)
                 links, material = candidate_values(c)
             except Exception as e:       # noqa: BLE001 - answered with the reason
                 self._refuse(c, str(e))
@@ -125,27 +171,47 @@ class DynamicsNode(Node):
         self._reject('candidate', f'candidate {c.run_id[:80]}/{c.candidate_id}: {reason}')
         self._send(infeasible(c, self.name, reason))
 
-    def _serve(self, path, material, want, items: list) -> None:
+    def _serve(self, path, material, want, items: list, batch=None) -> None:
         """Designs in groups whose per-row arrays kept for the answers (q, qd, qdd, tau and
-        the jacobians asked for) stay under ``memory_mb`` too, each answered in turn."""
+        the jacobians asked for) stay under ``memory_mb`` too, each answered in turn (one
+        ProfileBatch a group, for the designs of ``batch``: of at most ANSWER_BYTES of
+        per-row arrays, so that long paths' answers go out while the next are computed)."""
         kept = path.samples * 8 * (12 + (18 if want.jacobians else 0))
         step = max(1, int(self.settings.memory_mb * 1e6 // kept))
+        if batch is not None:
+            per = path.samples * 8 * (3 + 9 * want.jacobians + 9 * want.motion
+                                      + 3 * (want.objective == 'energy' and not want.motion))
+            step = min(step, max(1, ANSWER_BYTES // per))
         for k in range(0, len(items), step):
-            self._serve_group(path, material, want, items[k:k + step])
+            self._serve_group(path, material, want, items[k:k + step], batch)
 
-    def _serve_group(self, path, material, want, items: list) -> None:
+    def _serve_group(self, path, material, want, items: list,
+                     batch: BatchData | None = None) -> None:
         grad = self.settings.gradients
         try:
             ev, scores = evaluate_rows(path, np.array([links for _, links in items]),
                                        material, want.objective, want.gradient and grad,
                                        want.jacobians and grad, self.settings.memory_mb * 1e6)
         except Exception as e:           # noqa: BLE001 - every candidate still answered
+            why = str(e) if isinstance(e, DimoptError) else f'{type(e).__name__}: {e}'
+            if batch is not None:
+                self._batches.publish(refused_batch_cdr(
+                    batch.head, [c.candidate_id for c, _ in items],
+                    [c.link_lengths for c, _ in items], self.name, why))
+                return
             for c, _ in items:
-                self._refuse(c, str(e) if isinstance(e, DimoptError) else
-                             f'{type(e).__name__}: {e}')
+                self._refuse(c, why)
             return
         stamp = self.get_clock().now().nanoseconds      # the streams start from it
-        for i, (c, _) in enumerate(items):
+        if batch is not None:
+            self._batches.publish(profile_batch_cdr(
+                batch.head, [c.candidate_id for c, _ in items],
+                [c.link_lengths for c, _ in items], self.name, path.samples,
+                Answers(scores.feasible, scores.reasons, scores.value, scores.peak,
+                        scores.gradient, ev.tau, ev.q, ev.qd, ev.qdd, ev.dtau),
+                path.times, stamp))
+            self.served += len(items)
+        for i, (c, _) in enumerate(items if batch is None else ()):
             self._send(answer(
                 c, self.name, path.samples, ev.tau[i], scores.value[i],
                 scores.gradient[i] if scores.gradient is not None else None,

@@ -192,7 +192,10 @@ class GoalServer:
             goal_handle.succeed()
         else:
             goal_handle.abort()
-        job.delivered.set()            # the run's thread goes on with the visuals
+        # the run's thread goes on with the visuals once the result is sent: rclpy sends it
+        # when this returns (a result future without executor calls back at once), and
+        # this task runs in a later turn of the executor
+        self._node.executor.create_task(job.delivered.set)
         return Optimize.Result(result=result)
 
     def destroy(self) -> None:

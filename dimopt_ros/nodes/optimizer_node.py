@@ -6,8 +6,9 @@ feedback); runs are queued and go one after another, every request answered on
 ``dimopt/result`` (latched) and ``dimopt/status``. Paths: any CartesianPath on
 ``dimopt/path``, nav_msgs/Path on ``dimopt/path_input`` (given an id, republished on
 ``dimopt/path``, listed on ``dimopt/paths``). Each run sends design candidates on
-``dimopt/candidates`` (rounds shared by the dynamics nodes), takes the answers on
-``dimopt/torque_profiles``, checks the optimum against the in-process model, publishes
+``dimopt/candidates`` or ``dimopt/candidate_batches`` (rounds shared by the dynamics
+nodes), takes the answers on ``dimopt/torque_profiles`` and ``dimopt/profile_batches``,
+checks the optimum against the in-process model, publishes
 the design's ``dimopt/robot_description``, ``dimopt/arm_markers`` and
 ``dimopt/joint_trajectory``, and is recorded to ``<bag_dir>/<run id>.mcap``.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import sys
 
+import scipy.optimize  # noqa: F401 - the search's, imported at start-up, not in a first run
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 
@@ -30,6 +32,7 @@ from ..recording.process import RecorderProcess, Recorders
 from ..recording.qos import qos_yaml
 from ..recording.schema import ros_type_name
 from ..wire import topics as T
+from ..wire.batches import read_profile_batch
 from ..wire.codec import codec
 from ..wire.results import result_msg
 from .lane import Lane
@@ -55,7 +58,7 @@ class OptimizerNode(Node):
         loop = self.params[LoopSettings]
         self._handshake = Handshake()
         self.pubs = {k: self.create_publisher(t.type, t.name, t.qos) for k, t in (
-            *RECORDED.items(), ('paths', T.PATHS))}
+            *RECORDED.items(), ('paths', T.PATHS), ('candidate_batches', T.CANDIDATE_BATCHES))}
         self.intake = PathIntake(self, PathBook(loop['max_paths'], lambda: self.intake.index()),
                                  self.pubs['path'].publish, self.pubs['paths'].publish)
         self._recorders = RecorderProcess() if loop['recorder'] == 'process' else Recorders()
@@ -66,13 +69,14 @@ class OptimizerNode(Node):
              for k, t in RECORDED.items()},
             lambda: dynamics_nodes(self, self.resolve_topic_name(T.CANDIDATES.name),
                                    self.resolve_topic_name(T.PROFILES.name)),
-            self._ping, self.intake.book,
+            self._ping, lambda: set(self._handshake.batched), self.intake.book,
             lambda timeout: trajectory_paths(self, self._client, timeout), self._recorders,
             self.get_logger(), lambda: self.get_clock().now().nanoseconds * 1e-9,
             exact, design_urdf, design_visuals)
         self.worker = Worker(self, ports, loop['max_queue'], self._refused)
-        self._lane = Lane(self, T.PROFILES.type, T.PROFILES.name, T.RECORD_QOS,
-                          self._on_profiles, loop['hot_path_thread'])
+        self._lanes = [Lane(self, t.type, t.name, T.RECORD_QOS, serve, loop['hot_path_thread'])
+                       for t, serve in ((T.PROFILES, self._on_profiles),
+                                        (T.PROFILE_BATCHES, self._on_batches))]
         self.create_subscription(T.RUN_REQUEST.type, T.RUN_REQUEST.name, self._on_request,
                                  T.RUN_REQUEST.qos)
         self._goals = GoalServer(self, T.ACTION, self._goal_job, self.worker)
@@ -97,22 +101,32 @@ class OptimizerNode(Node):
         loop = self.params[LoopSettings]
         return self._handshake.wait(
             run_id, loop['timeout'], self.worker.ports.evaluators,
-            lambda: self._lane.sub.get_publisher_count() > 0, self.pubs['candidates'].publish,
-            cancelled, loop['min_evaluators'], paths)
+            lambda: self._lanes[0].sub.get_publisher_count() > 0,
+            self.pubs['candidates'].publish, cancelled, loop['min_evaluators'], paths,
+            lambda: dynamics_nodes(self, self.resolve_topic_name(T.CANDIDATE_BATCHES.name),
+                                   self.resolve_topic_name(T.PROFILE_BATCHES.name)),
+            self.pubs['candidate_batches'].publish if loop['batches'] else None)
 
     def _on_profiles(self, batch: list) -> None:
+        read = codec(self.params[LoopSettings]['wire_codec']).read_profile
+        self._take(batch, lambda data: [read(data)], False)
+
+    def _on_batches(self, batch: list) -> None:
+        self._take(batch, read_profile_batch, True)
+
+    def _take(self, batch: list, read, batched: bool) -> None:
+        """Answers (CDR bytes; ``read``: to a list of ProfileData, what cannot be read is
+        not taken): a ping's to the handshake, others to the run."""
         job = self.worker.current
         session = job.session if job is not None else None
         taken = []
-        read = codec(self.params[LoopSettings]['wire_codec']).read_profile
         for data in batch:
             try:
-                p = read(data)
+                answers = read(data)
             except DimoptError:
                 continue
-            if not self._handshake.on_profile(p.run_id, p.evaluator, p.candidate_id,
-                                              p.reason):
-                taken.append(p)
+            taken += [p for p in answers if not self._handshake.on_profile(
+                p.run_id, p.evaluator, p.candidate_id, p.reason, batched)]
         if session is not None and taken:
             session.on_profiles(taken)
 
@@ -152,7 +166,8 @@ class OptimizerNode(Node):
         self.worker.cancel_all('the optimiser node shut down')
         self._goals.destroy()
         self._recorders.close()
-        self._lane.close()
+        for lane in self._lanes:
+            lane.close()
         super().destroy_node()
 
 

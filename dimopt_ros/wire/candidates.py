@@ -62,6 +62,12 @@ def candidate_cdr(run_id: str, candidate_id: int, links: ArrayLike, material: Ma
     w.string(path_digest)
     w.string(evaluator)
     w.f64_array(np.asarray(links, dtype=float).reshape(3))
+    write_material_want(w, material, want)
+    return w.bytes()
+
+
+def write_material_want(w: CdrWriter, material: Material, want: Want) -> None:
+    """The fields after the links, DesignCandidate's and CandidateBatch's."""
     w.f64(material.mass_per_length)
     w.f64(material.radius)
     w.f64(material.gravity)
@@ -72,7 +78,16 @@ def candidate_cdr(run_id: str, candidate_id: int, links: ArrayLike, material: Ma
     w.boolean(want.gradient)
     w.boolean(want.jacobians)
     w.boolean(want.motion)
-    return w.bytes()
+
+
+def read_material_want(r: CdrReader
+                       ) -> tuple[float, float, float, str, float, NDArray[np.float64], Want]:
+    """The fields after the links: ``(mass_per_length, radius, gravity, elbow,
+    payload_mass, payload_inertia, want)``, as CandidateData holds them."""
+    return (r.f64('mass_per_length'), r.f64('radius'), r.f64('gravity'), r.string('elbow'),
+            r.f64('payload_mass'), r.f64_array(3, 'payload_inertia'),
+            Want(r.string('objective'), r.boolean('want_gradient'),
+                 r.boolean('want_jacobians'), r.boolean('want_motion')))
 
 
 def read_candidate(data: bytes) -> CandidateData:
@@ -82,10 +97,7 @@ def read_candidate(data: bytes) -> CandidateData:
     out = CandidateData(
         r.string('run_id'), r.u32('candidate_id'), r.string('path_id'),
         r.string('path_digest'), r.string('evaluator'), r.f64_array(3, 'link_lengths'),
-        r.f64('mass_per_length'), r.f64('radius'), r.f64('gravity'), r.string('elbow'),
-        r.f64('payload_mass'), r.f64_array(3, 'payload_inertia'),
-        Want(r.string('objective'), r.boolean('want_gradient'),
-             r.boolean('want_jacobians'), r.boolean('want_motion')), stamp)
+        *read_material_want(r), stamp)
     r.done()
     return out
 
@@ -128,16 +140,28 @@ def check_ids(c: CandidateData) -> None:
 def candidate_values(c: CandidateData) -> tuple[NDArray[np.float64], Material]:
     """``(links (3,), material)`` of a candidate; raises InvalidParameterError naming the
     bad field (``link_lengths[1]``, ``gravity``, ``objective`` ...)."""
-    links = np.asarray(c.link_lengths, dtype=float)
-    for j, a in enumerate(links):
-        if not np.isfinite(a) or a <= 0.0:
-            raise InvalidParameterError(f'link_lengths[{j}]', float(a), 'must be finite and > 0')
+    return check_links(c.link_lengths)[0], material_of(c)
+
+
+def check_links(values: ArrayLike) -> NDArray[np.float64]:
+    """Designs' link lengths (3 per design, flat) as (D, 3); raises InvalidParameterError
+    naming the first one not finite and > 0 (``link_lengths[4]``)."""
+    links = np.asarray(values, dtype=float).reshape(-1)
+    bad = np.flatnonzero(~(np.isfinite(links) & (links > 0.0)))
+    if bad.size:
+        raise InvalidParameterError(f'link_lengths[{bad[0]}]', float(links[bad[0]]),
+                                    'must be finite and > 0')
+    return links.reshape(-1, 3)
+
+
+def material_of(c: CandidateData) -> Material:
+    """The checked Material of a candidate's fields (and its objective checked); raises
+    InvalidParameterError naming the bad field."""
     if c.want.objective not in OBJECTIVES:
         raise InvalidParameterError('objective', c.want.objective,
                                     f'must be one of {", ".join(OBJECTIVES)}')
-    material = Material(mass_per_length=c.mass_per_length, radius=c.radius,
-                        gravity=c.gravity, elbow=c.elbow, payload_mass=c.payload_mass,
-                        # Material checks that there are three
-                        payload_inertia=cast('tuple[float, float, float]',
-                                             tuple(float(v) for v in c.payload_inertia)))
-    return links, material
+    return Material(mass_per_length=c.mass_per_length, radius=c.radius,
+                    gravity=c.gravity, elbow=c.elbow, payload_mass=c.payload_mass,
+                    # Material checks that there are three
+                    payload_inertia=cast('tuple[float, float, float]',
+                                         tuple(float(v) for v in c.payload_inertia)))

@@ -16,6 +16,7 @@ cannot make the reader allocate more than the message holds) and strings against
 from __future__ import annotations
 
 import struct
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,6 +75,21 @@ class CdrWriter:
         if a.size:
             self._align(8)
             self.buf += a.tobytes()
+
+    def u32_sequence(self, values: ArrayLike) -> None:
+        a = np.ascontiguousarray(values, dtype='<u4')
+        self.u32(a.size)
+        self.buf += a.tobytes()
+
+    def bool_sequence(self, values: ArrayLike) -> None:
+        a = np.ascontiguousarray(values, dtype=bool)
+        self.u32(a.size)
+        self.buf += a.astype(np.uint8).tobytes()
+
+    def string_sequence(self, texts: Sequence[str]) -> None:
+        self.u32(len(texts))
+        for text in texts:
+            self.string(text)
 
     def header(self, stamp_ns: int = 0, frame_id: str = '') -> None:
         """A std_msgs/Header."""
@@ -158,6 +174,29 @@ class CdrReader:
 
     def f64_sequence(self, what: str) -> NDArray[np.float64]:
         return self.f64_array(self.u32(what), what)
+
+    def u32_sequence(self, what: str) -> NDArray[np.uint32]:
+        n = self.u32(what)
+        start = self.pos
+        if start + 4 * n > self.end:
+            raise self._short(what, start + 4 * n)
+        self.pos = start + 4 * n
+        return np.frombuffer(self.data, '<u4', n, start)
+
+    def bool_sequence(self, what: str) -> NDArray[np.bool_]:
+        n = self.u32(what)
+        start = self.pos
+        if start + n > self.end:
+            raise self._short(what, start + n)
+        self.pos = start + n
+        out: NDArray[np.bool_] = np.frombuffer(self.data, np.uint8, n, start) != 0
+        return out
+
+    def string_sequence(self, what: str) -> list[str]:
+        n = self.u32(what)
+        if n > self.end - self.pos:        # each string takes 5 bytes at least
+            raise self._short(what, self.pos + 5 * n)
+        return [self.string(f'{what}[{i}]') for i in range(n)]
 
     def header(self) -> tuple[int, str]:
         """A std_msgs/Header: ``(stamp [ns], frame id)``."""

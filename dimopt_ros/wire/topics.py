@@ -8,8 +8,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from dimopt_msgs.msg import (CartesianPath, DesignCandidate, OptimizationResult,
-                             OptimizationStatus, PathIndex, RunRequest, TorqueProfile)
+from dimopt_msgs.msg import (CandidateBatch, CartesianPath, DesignCandidate,
+                             OptimizationResult, OptimizationStatus, PathIndex, ProfileBatch,
+                             RunRequest, TorqueProfile)
 from nav_msgs.msg import Path as NavPath
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -57,8 +58,10 @@ TASK_TOPICS = (PATH, PATH_VIZ, PATH_INPUT, PATHS)
 # the loop's hot path, and the joint-state stream of its answers
 CANDIDATES = Topic('dimopt/candidates', DesignCandidate, WORK_QOS)
 PROFILES = Topic('dimopt/torque_profiles', TorqueProfile, WORK_QOS)
+CANDIDATE_BATCHES = Topic('dimopt/candidate_batches', CandidateBatch, WORK_QOS)
+PROFILE_BATCHES = Topic('dimopt/profile_batches', ProfileBatch, WORK_QOS)
 JOINT_STATES = Topic('dimopt/joint_states', JointState, STREAM_QOS)
-LOOP_TOPICS = (CANDIDATES, PROFILES, JOINT_STATES)
+LOOP_TOPICS = (CANDIDATES, PROFILES, CANDIDATE_BATCHES, PROFILE_BATCHES, JOINT_STATES)
 # runs asked for and answered (and the action, below)
 STATUS = Topic('dimopt/status', OptimizationStatus, STREAM_QOS)
 RESULT = Topic('dimopt/result', OptimizationResult, RESULTS_QOS)

@@ -8,7 +8,6 @@ from typing import Any, Callable, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
 
 from ..errors import InfeasibleError
 from .settings import Floats, LIMIT_TOLERANCE, LocalResult
@@ -80,6 +79,7 @@ def slsqp(problem: Problem, x0: ArrayLike, stage: str = 'slsqp',
         if keep.size:
             cons.append({'type': 'ineq', 'fun': tfun, 'jac': tjac})
     bounds = problem.bounds() if space is None else list(zip(space.lo, space.hi))
+    from scipy.optimize import minimize      # here: importing scipy.optimize takes 0.7 s
     res = minimize(fun, x0, jac=True, method='SLSQP', bounds=bounds, constraints=cons,
                    options={'maxiter': problem.settings.max_iterations, 'ftol': ftol})
     z = np.asarray(res.x)

@@ -7,7 +7,6 @@ from typing import Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import nnls
 
 from ..errors import InfeasibleError
 from .settings import BudgetExhausted, Floats, LIMIT_TOLERANCE
@@ -81,6 +80,7 @@ def descent_gap(problem: Problem, x: ArrayLike) -> tuple[float, float]:
     Z, onto = np.eye(n), 0.0
     if active:
         A = np.array([a for a, _ in active])       # rows: inward normals
+        from scipy.optimize import nnls      # here: importing scipy.optimize takes 0.7 s
         lam = nnls(A.T, g)[0]
         bind = lam > 1e-12 * max(float(np.linalg.norm(g)), 1e-300)
         # what moving onto a binding limit still gains (the design may be short of it)
