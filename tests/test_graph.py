@@ -284,3 +284,71 @@ def test_the_handshake_pings_a_node_not_ready_again_only_every_tenth_of_a_second
     assert out is None and 5 <= sent <= 25, sent
     out, sent = run(lambda c: 'ping')
     assert out == ['/a'] and sent == 2
+
+
+def test_a_lost_batch_ping_is_sent_again_and_a_node_without_its_answer_is_still_ready():
+    """The batch ping is re-sent with each round of pings until answered (the first was
+    lost: the node then joins the batch route); a node that never answers it but holds
+    the paths is ready after BATCH_GRACE, sent a message per design."""
+    import queue
+    import threading
+
+    from dimopt_ros.loop.handshake import Handshake
+    from dimopt_ros.wire.batches import read_batch
+    from dimopt_ros.wire.codec import CdrCodec
+
+    def run(drop_batches: int) -> tuple:
+        hs, inbox, batches = Handshake(), queue.Queue(), [0]
+
+        def publish_batch(data: bytes) -> None:
+            batches[0] += 1
+            if batches[0] > drop_batches:
+                inbox.put(('batch', data))
+
+        def node() -> None:
+            while (item := inbox.get()) is not None:
+                kind, data = item
+                c = read_batch(data).head if kind == 'batch' else CdrCodec.read_candidate(data)
+                hs.on_profile(c.run_id, c.evaluator, c.candidate_id, 'ping', kind == 'batch')
+        threading.Thread(target=node, daemon=True).start()
+        out = hs.wait('r', 5.0, lambda: ['/a'], lambda: True,
+                      lambda data: inbox.put(('one', data)), paths=[('p0', 'd0')],
+                      batch_nodes=lambda: ['/a'], publish_batch=publish_batch)
+        inbox.put(None)
+        return out, set(hs.batched), batches[0]
+    out, batched, sent = run(drop_batches=1)
+    assert out == ['/a'] and batched == {'/a'} and sent >= 2
+    out, batched, sent = run(drop_batches=10 ** 6)
+    assert out == ['/a'] and batched == set() and 3 <= sent <= 10
+
+
+def test_a_forged_answer_ahead_of_the_true_one_in_one_take_does_not_hide_it():
+    """Answers taken together (a lane's take): a forged answer with a wrong objective just
+    before the true one is ignored as malformed, and the true one is taken."""
+    from dimopt_ros.core.score import Request
+    from dimopt_ros.loop.evaluator import GraphEvaluator
+    from dimopt_ros.wire.codec import CdrCodec
+    from dimopt_ros.wire.paths import path_digest
+    from dimopt_ros.wire.profiles import answer
+    from dimopt_ros.core.score import evaluate_rows
+
+    path = make_path(SPEC)
+    links = np.array([1.0, 1.0, 1.0])
+    box: dict = {}
+    ev = GraphEvaluator('r1', [('p', path_digest(path), path)], Material(), 'effort',
+                        lambda data: box.setdefault('sent', []).append(data), lambda: ['/a'],
+                        timeout=2.0, retries=0, nodes=['/a'])
+
+    def answer_all() -> None:
+        c = CdrCodec.read_candidate(box['sent'][-1])
+        e, s = evaluate_rows(path, links[None, :], Material())
+        true = answer(c, '/a', path.samples, e.tau[0], s.value[0], None, s.peak[0], True)
+        forged = true._replace(objective=true.objective * 0.5)
+        box['taken'] = ev.on_profiles([forged, true])
+    import threading
+    timer = threading.Timer(0.2, answer_all)
+    timer.start()
+    scores = ev(links[None, :], Request())
+    timer.join()
+    assert len(box['taken']) == 1 and box['taken'][0].objective == scores[0].value[0]
+    assert ev.ignored == {'malformed': 1}

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from dimopt_msgs.msg import CartesianPath, OptimizationResult, RunRequest
+from dimopt_msgs.msg import CartesianPath, OptimizationResult, ProfileBatch, RunRequest
 
 from conftest import CASE, WAIT, Client, Ros, new_namespace
 from dimopt_ros.core.evaluate import Material
@@ -237,6 +237,41 @@ def test_5_huge_ids_and_paths_are_rejected_before_use_or_storage(shared):
     rows = {m.decoded.path_id for m in read_bag(shared.finished(
         out['recording'])).ending('dimopt/path')}
     assert 'huge' not in rows and all(len(i) <= 64 for i in rows)
+
+
+def test_5_batches_from_anyone_are_bounded_and_change_nothing(shared):
+    """On the batch topics: bytes that are no batch, a batch addressed to no node, one of
+    more designs than a batch may hold, and answers of 4e9 rows or forged under a node's
+    name: each rejected (the dynamics nodes say why in their logs), and the next run is the
+    clean one."""
+    from dimopt_ros.wire.batches import MAX_DESIGNS, Answers, batch_cdr, profile_batch_cdr
+    clean = shared.optimize(run_id='batch-clean')
+    node = shared.ros.node('batch_rogue')
+    cands = node.create_publisher(T.CANDIDATE_BATCHES.type, T.CANDIDATE_BATCHES.name,
+                                  T.CANDIDATE_BATCHES.qos)
+    answers = node.create_publisher(T.PROFILE_BATCHES.type, T.PROFILE_BATCHES.name,
+                                    T.PROFILE_BATCHES.qos)
+    shared.ros.spin_until(lambda: cands.get_subscription_count() >= 2 and
+                          answers.get_subscription_count() >= 1, what='the batch readers')
+    dyn = f'{shared.ros.ns}/dyn_a'
+    for data in (b'\x00\x01\x00\x00' + bytes(range(200)),
+                 batch_cdr('x', [1, 2], np.ones((2, 3)), Material(), 'p'),
+                 batch_cdr('x', list(range(MAX_DESIGNS + 1)), np.ones((MAX_DESIGNS + 1, 3)),
+                           Material(), 'p', evaluator=dyn)):
+        cands.publish(data)
+    c = CdrCodec.read_candidate(CdrCodec.candidate('batch-forged', 0, [1, 1, 1], Material(),
+                                                   'p'))
+    answers.publish(profile_batch_cdr(c, [0], [[1, 1, 1]], dyn, 3, Answers(
+        np.ones(1, dtype=bool), [''], np.zeros(1), np.zeros((1, 3)), None,
+        np.zeros((1, 3, 3)))))
+    answers.publish(ProfileBatch(run_id='batch-forged', evaluator=dyn, rows=4_000_000_000,
+                                 candidate_ids=[0], link_lengths=[1.0] * 3, feasible=[True],
+                                 reasons=[''], objective=[0.0], peak_torque=[0.0] * 3,
+                                 torques=[0.0] * 9))
+    shared.ros.spin_until(lambda: shared.procs.log('dyn_a').count('rejected candidate batch')
+                          >= 3, what='dyn_a to reject the three batches')
+    out = shared.optimize(run_id='batch-after')
+    assert out['success'] and out['objective'] == clean['objective'], out['message']
 
 
 def test_11_every_request_is_answered_also_in_a_burst_and_when_refused(shared):

@@ -19,9 +19,11 @@ from dimopt_msgs.msg import OptimizationStatus, TorqueProfile
 from mcap.reader import make_reader
 from rosbags.rosbag2.storage_mcap import McapReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
 from conftest import ROOT, WAIT, Client, executable, run_cli
+from dimopt_ros.nodes.lane import Lane
 from dimopt_ros.recording.files import create_exclusive
 from dimopt_ros.recording.process import Recorders
 from dimopt_ros.recording.qos import qos_yaml
@@ -83,9 +85,16 @@ def recorded(shared):
                                      lambda p: profiles[p.run_id].append(p), T.PROFILES.qos),
             node.create_subscription(T.PROFILE_BATCHES.type, T.PROFILE_BATCHES.name, heard,
                                      T.PROFILE_BATCHES.qos, raw=True),
-            node.create_subscription(T.JOINT_STATES.type, T.JOINT_STATES.name,
-                                     lambda j: states[j.header.frame_id.split('/')[0]].append(j),
-                                     T.RECORD_QOS)]
+            None]
+
+    def streamed(batch: list) -> None:
+        """Joint states (CDR bytes, taken by a thread of their own, many at a time: through
+        the executor, one callback each, the 4 000 of a run took seconds of this process)."""
+        for data in batch:
+            j = deserialize_message(data, JointState)
+            states[j.header.frame_id.split('/')[0]].append(j)
+    lane = Lane(node, T.JOINT_STATES.type, T.JOINT_STATES.name, T.RECORD_QOS, streamed)
+    subs[-1] = lane.sub
     shared.ros.spin_until(lambda: all(s.get_publisher_count() >= 2 for s in subs),
                           what='the dynamics nodes\' answers and streams')
     # matched on this side does not mean matched on the nodes' side yet: runs first,
@@ -108,6 +117,7 @@ def recorded(shared):
     rows = sum(len(p.torques) // 3 for p in profiles['rec'] if p.feasible)
     shared.ros.spin_until(lambda: len(states['rec']) >= rows,
                           what='every joint state heard live')
+    lane.close()
     for sub in subs:        # the nodes stream joint states only while someone listens
         node.destroy_subscription(sub)
     return out, path, list(profiles['rec']), list(states['rec']), shared

@@ -32,7 +32,7 @@ import numpy as np
 from ..core.errors import DimoptError, EvaluationError
 from ..core.objective import objective
 from ..core.score import PathScores
-from ..wire.batches import batch_cdr
+from ..wire.batches import MAX_DESIGNS, batch_cdr
 from ..wire.candidates import Want
 from ..wire.codec import CdrCodec
 from ..wire.profiles import check_profile, stack
@@ -96,15 +96,25 @@ class GraphEvaluator:
         """Take or ignore answers (ProfileData, e.g. a ProfileBatch's); the ones taken.
         Their objectives are checked against their torques together, path by path."""
         with self._cond:
-            ok, seen = [], set()
+            ok = []
             for p in answers:
-                why = self._check(p) or ('duplicate' if p.candidate_id in seen else '')
+                why = self._check(p)
                 if why:
                     self.ignored[why] += 1
                     continue
-                seen.add(p.candidate_id)
                 ok.append(p)
-            taken = self._objectives_match(ok)
+            # the first valid answer of a candidate is taken (a forged one ahead of it in
+            # the same call, failing its objective, does not make the true one a duplicate)
+            valid = {id(p) for p in self._objectives_match(ok)}
+            taken, seen = [], set()
+            for p in ok:
+                if id(p) not in valid:
+                    continue
+                if p.candidate_id in seen:
+                    self.ignored['duplicate'] += 1
+                    continue
+                seen.add(p.candidate_id)
+                taken.append(p)
             for p in taken:
                 self._sent[p.candidate_id].answer = p
                 self.counts[p.evaluator] += 1
@@ -231,10 +241,11 @@ class GraphEvaluator:
                 else:
                     self._send(cid, sent)
             for (node, k), items in groups.items():
-                if len(items) > 1:
-                    self._send_batch(node, k, items)
-                else:          # one design: its own message is as quick (and simpler)
+                if len(items) == 1:      # one design: its own message is as quick
                     self._send(*items[0])
+                    continue
+                for j in range(0, len(items), MAX_DESIGNS):
+                    self._send_batch(node, k, items[j:j + MAX_DESIGNS])
             self._idle()           # e.g. the last round's status, while the nodes work
             self._wait(names)
             return [self._scores(k, links, request) for k in range(len(self.paths))]

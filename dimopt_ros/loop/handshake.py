@@ -4,8 +4,11 @@ the run's paths yet. Each dynamics node gets a ping per path of the run (a candi
 run ``<run id>#ping`` addressed to it, candidate id = the path's index, naming the path and
 its digest); it is ready once it answered every one of them with the reason ``ping`` (an
 answer with another reason, e.g. an unknown path, is a node not ready yet: pinged again).
-A node that takes candidate batches is also pinged by a batch of one design: once it
-answers that too, the batch route is matched as well (:attr:`Handshake.batched`).
+A node that takes candidate batches is also pinged by a batch of one design (again each
+round of pings until it answers): once it answered that too, the batch route is matched
+as well (:attr:`Handshake.batched`); a node that holds the paths but has not answered it
+within :data:`Handshake.BATCH_GRACE` s is ready all the same, and sent a message per
+design.
 """
 from __future__ import annotations
 
@@ -42,6 +45,7 @@ class Handshake:
         self._ready: dict = {}           # node -> indices of the paths it holds
         self.batched: set = set()        # nodes that answered a ping sent as a batch
         self._batch_pinged: set = set()  # nodes sent one (ready once they answered it too)
+        self._held_at: dict = {}         # node -> when it held every path
         self.event = threading.Event()   # set by each answer
 
     def on_profile(self, run_id: str, evaluator: str, candidate_id: int = 0,
@@ -55,11 +59,22 @@ class Handshake:
                 self.batched.add(evaluator)
             else:
                 self._ready.setdefault(evaluator, set()).add(candidate_id)
-            if len(self._ready.get(evaluator, ())) >= len(self._paths) and \
-                    (evaluator not in self._batch_pinged or evaluator in self.batched):
-                self.answers.add(evaluator)
+            if len(self._ready.get(evaluator, ())) >= len(self._paths):
+                self._held_at.setdefault(evaluator, time.monotonic())
+                if evaluator not in self._batch_pinged or evaluator in self.batched:
+                    self.answers.add(evaluator)
             self.event.set()      # only a node nearer to ready wakes the wait (not 'no')
         return True
+
+    BATCH_GRACE = 0.5  # [s] a node holding the paths waits this for its batch route at most
+
+    def _ready_without_batches(self) -> None:
+        """A node that holds every path but has not answered its batch ping within
+        :data:`BATCH_GRACE` s is ready all the same: it is sent a message per design."""
+        now = time.monotonic()
+        for name, at in list(self._held_at.items()):
+            if name not in self.answers and now - at > self.BATCH_GRACE:
+                self.answers.add(name)
 
     GRACE = 0.1      # [s] waited for the rest once ``at_least`` nodes have answered
 
@@ -79,9 +94,10 @@ class Handshake:
         deadline, enough = start + timeout, None
         self._paths, self._ready = list(paths), {}
         self.run_id, self.answers, self.batched = f'{run_id}#ping', set(), set()
-        self._batch_pinged = set()
+        self._batch_pinged, self._held_at = set(), {}
         try:
             while time.monotonic() < deadline and not cancelled():
+                self._ready_without_batches()
                 seen = nodes()
                 if len(seen) >= at_least and set(seen) <= self.answers:
                     return seen
@@ -94,16 +110,17 @@ class Handshake:
                     batching = set(batch_nodes()) if publish_batch is not None else set()
                     for name in seen:
                         held = self._ready.get(name, set())
-                        for k, (path_id, digest) in enumerate(self._paths or [('', '')]):
-                            if k in held:
-                                continue
-                            publish(candidate_cdr(self.run_id, k, self.PING, Material(),
-                                                  path_id, digest, evaluator=name))
-                            if name in batching and name not in self.batched:
-                                assert publish_batch is not None      # batching is empty
-                                self._batch_pinged.add(name)
-                                publish_batch(batch_cdr(self.run_id, [k], [self.PING],
-                                                        Material(), path_id, digest, name))
+                        todo = self._paths or [('', '')]
+                        if name in batching and name not in self.batched:
+                            assert publish_batch is not None      # batching is empty
+                            self._batch_pinged.add(name)          # (before any answer)
+                            path_id, digest = todo[0]
+                            publish_batch(batch_cdr(self.run_id, [0], [self.PING],
+                                                    Material(), path_id, digest, name))
+                        for k, (path_id, digest) in enumerate(todo):
+                            if k not in held:
+                                publish(candidate_cdr(self.run_id, k, self.PING, Material(),
+                                                      path_id, digest, evaluator=name))
                     self.event.wait(0.1)
                     if len(seen) >= at_least and set(seen) <= self.answers:
                         return seen          # all answered: no second graph query

@@ -114,20 +114,27 @@ class DynamicsNode(Node):
         return path
 
     def _on_batches(self, batch: list) -> None:
-        """Every CandidateBatch waiting (CDR bytes): each evaluated as one group."""
+        """Every CandidateBatch waiting (CDR bytes) addressed to this node (a batch is
+        always addressed: one for any node is refused): the pings answered first, then
+        each batch evaluated as one group."""
+        mine = []
         for data in batch:
             try:
                 b = read_batch(data)
             except DimoptError as e:
                 self._reject('candidate batch', str(e))
                 continue
+            if b.head.evaluator != self.name:
+                if not b.head.evaluator:
+                    self._reject('candidate batch', 'addressed to no node')
+                continue
+            if b.head.run_id.endswith('#ping'):
+                self._batches.publish(refused_batch_cdr(b.head, b.ids, b.links, self.name,
+                                                        self._held(b.head)))
+            else:
+                mine.append(b)
+        for b in mine:
             c = b.head
-            if c.evaluator and c.evaluator != self.name:
-                continue
-            if c.run_id.endswith('#ping'):
-                self._batches.publish(refused_batch_cdr(c, b.ids, b.links, self.name,
-                                                        self._held(c)))
-                continue
             try:
                 path = self._checked_path(c)
                 check_batch_ids(b)
@@ -210,7 +217,8 @@ class DynamicsNode(Node):
                 Answers(scores.feasible, scores.reasons, scores.value, scores.peak,
                         scores.gradient, ev.tau, ev.q, ev.qd, ev.qdd, ev.dtau),
                 path.times, stamp))
-            self.served += len(items)
+            with self._lock:
+                self.served += len(items)
         for i, (c, _) in enumerate(items if batch is None else ()):
             self._send(answer(
                 c, self.name, path.samples, ev.tau[i], scores.value[i],
@@ -218,7 +226,8 @@ class DynamicsNode(Node):
                 scores.peak[i], bool(scores.feasible[i]), scores.reasons[i], path.times,
                 ev.q[i], ev.qd[i], ev.qdd[i], ev.dtau[i] if ev.dtau is not None else None,
                 stamp))
-            self.served += 1
+            with self._lock:
+                self.served += 1
         if self._states is None or self._states.get_subscription_count() == 0:
             return
         for i, (c, _) in enumerate(items):      # the group's answers first, then its stream

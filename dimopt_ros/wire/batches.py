@@ -23,7 +23,8 @@ from .candidates import (CandidateData, Want, check_links, material_of, read_mat
 from .cdr import CdrError, CdrReader, CdrWriter
 from .profiles import ProfileData
 
-MAX_DESIGNS = 100_000        # designs in one batch, at most
+MAX_DESIGNS = 1024           # designs in one batch, at most (a round of more: several)
+MAX_REASON = 1000            # characters of a reason kept in an answer
 _NONE = np.zeros(0)
 
 
@@ -125,7 +126,7 @@ def profile_batch_cdr(c: CandidateData, ids: ArrayLike, links: ArrayLike,
     w.u32_sequence(ids)
     w.f64_sequence(np.asarray(links, dtype=float).reshape(-1))
     w.bool_sequence(feasible)
-    w.string_sequence([r if not ok else '' for r, ok in zip(a.reasons, feasible)])
+    w.string_sequence([r[:MAX_REASON] if not ok else '' for r, ok in zip(a.reasons, feasible)])
     w.f64_sequence(np.where(feasible, a.objective, 0.0))
     w.f64_sequence(np.where(feasible[:, None], a.peak, 0.0))
     w.f64_sequence(np.where(feasible[:, None], a.gradient, 0.0)
