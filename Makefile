@@ -47,10 +47,12 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py setup.cfg package.xml resource/dimopt
 	$(PY) dimopt_ros/devtools/finish_install.py
 	@touch $@
 
+# --dist loadscope: a module's tests on one worker, so that its module fixtures (a shared
+# loop of node processes, a recorded run) start once, not once per worker
 test: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
 	$(PY) -m mypy dimopt_ros
-	$(PY) -m pytest -q -n 2 tests
+	$(PY) -m pytest -q -n 2 --dist loadscope tests
 
 lint: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
