@@ -42,23 +42,25 @@ def test_goals_queue_and_a_bad_goal_is_aborted_at_once_with_the_reason(shared):
     assert len({o['objective'] for o in outs}) == 1
 
 
-def test_cancel_ends_the_run_with_a_finished_recording(procs, ros):
-    procs.loop(samples=4001, method='dfp')
-    client = Client(ros)
+def test_cancel_ends_the_run_with_a_finished_recording(shared):
+    """A goal of a long run (dfp on a path of 4 001 samples, carried by the goal), cancelled
+    after its first feedback: cancelled, its file finished; the node serves on."""
     feedback = []
-    handle = client.send(run_id='to-cancel', feedback=lambda f: feedback.append(f.feedback))
-    client.ros.spin_until(lambda: len(feedback) >= 2, what='feedback of the run')
+    long = make_path(PathSpec(tuple(CASE['start']), tuple(CASE['goal']), duration=1.0,
+                              samples=4001))
+    handle = shared.send(goal('to-cancel', paths=[long], settings=run_settings(method='dfp')),
+                         feedback=lambda f: feedback.append(f.feedback))
+    shared.ros.spin_until(lambda: len(feedback) >= 2, what='feedback of the run')
     cancel = handle.cancel_goal_async()
-    client.ros.spin_until(cancel.done, what='the cancel answer')
-    out = _result(client, handle)
+    shared.ros.spin_until(cancel.done, what='the cancel answer')
+    out = _result(shared, handle)
     assert out['status'] == GoalStatus.STATUS_CANCELED and out['outcome'] == 'cancelled'
     assert feedback[-1].evaluations > 0 and feedback[0].stage
-    bag = read_bag(client.finished(str(procs.tmp / 'bags' / 'to-cancel.mcap')))
+    bag = read_bag(shared.finished(str(shared.procs.tmp / 'bags' / 'to-cancel.mcap')))
     assert bag.run_metadata()['outcome'] == 'cancelled'
     assert len(bag.ending('dimopt/result')) == 1
     # the node serves on (the default search: the dfp above takes seconds at N = 4001)
-    assert client.optimize(run_id='after-cancel', settings=run_settings(method='global'),
-                           timeout=300)['success']
+    assert shared.optimize(run_id='after-cancel', timeout=300)['success']
 
 
 def test_a_nav_path_of_another_planner_is_optimised_as_our_own_line(shared):
