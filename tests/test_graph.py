@@ -352,3 +352,27 @@ def test_a_forged_answer_ahead_of_the_true_one_in_one_take_does_not_hide_it():
     timer.join()
     assert len(box['taken']) == 1 and box['taken'][0].objective == scores[0].value[0]
     assert ev.ignored == {'malformed': 1}
+
+
+def test_a_batch_ping_answer_for_a_node_not_sent_one_does_not_make_it_batched():
+    """A forged ProfileBatch ping answer under the name of a node that takes no batches
+    (it was sent no batch ping) does not put it on the batch route."""
+    import queue
+    import threading
+
+    from dimopt_ros.loop.handshake import Handshake
+    from dimopt_ros.wire.codec import CdrCodec
+
+    hs, inbox = Handshake(), queue.Queue()
+
+    def node() -> None:
+        while (data := inbox.get()) is not None:
+            c = CdrCodec.read_candidate(data)
+            hs.on_profile(c.run_id, c.evaluator, c.candidate_id, 'ping', True)   # forged
+            hs.on_profile(c.run_id, c.evaluator, c.candidate_id, 'ping')
+    threading.Thread(target=node, daemon=True).start()
+    out = hs.wait('r', 5.0, lambda: ['/plain'], lambda: True, inbox.put,
+                  paths=[('p0', 'd0')], batch_nodes=lambda: [],
+                  publish_batch=lambda data: None)
+    inbox.put(None)
+    assert out == ['/plain'] and hs.batched == set()

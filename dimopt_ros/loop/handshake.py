@@ -55,8 +55,9 @@ class Handshake:
         if not self.run_id or run_id != self.run_id:
             return False
         if reason == 'ping' and 0 <= candidate_id < max(1, len(self._paths)):
-            if batch:
-                self.batched.add(evaluator)
+            if batch:      # (only a node sent a batch ping: a forged answer for another
+                if evaluator in self._batch_pinged:      # would send it batches it ignores)
+                    self.batched.add(evaluator)
             else:
                 self._ready.setdefault(evaluator, set()).add(candidate_id)
             if len(self._ready.get(evaluator, ())) >= len(self._paths):
