@@ -149,16 +149,21 @@ def test_run_through_dimopt_run_equals_in_process(tmp_path):
     assert math.isfinite(out['objective'])
 
 
-def test_evaluators_without_jacobians_are_searched_derivative_free(procs, ros):
-    """A dynamics node that answers without gradients (as one of another stack): the
-    search goes on with finite differences, as in-process with an evaluator that withholds
-    them, and reaches the optimum."""
-    from conftest import Client
+def test_evaluators_without_jacobians_are_searched_derivative_free(shared):
+    """Dynamics nodes that answer without gradients (as ones of another stack; set at run
+    time, ``gradients:=false``): the search goes on with finite differences, as in-process
+    with an evaluator that withholds them, and reaches the optimum. A setting the node's
+    subscriptions are made with is refused at run time."""
     from dimopt_ros.core.score import InProcessEvaluator
-    procs.start('trajectory_node', 'trajectory_node', **CASE)
-    procs.start('dynamics_node', 'plain', gradients=False)
-    procs.start('optimizer_node', 'optimizer_node')
-    out = Client(ros).optimize(run_id='no-jacobians')
+    refused, = shared.set_params('dyn_a', hot_path_thread=False)
+    assert not refused.successful and 'start-up' in refused.reason
+    for dyn in ('dyn_a', 'dyn_b'):
+        assert all(r.successful for r in shared.set_params(dyn, gradients=False))
+    try:
+        out = shared.optimize(run_id='no-jacobians')
+    finally:
+        for dyn in ('dyn_a', 'dyn_b'):
+            shared.set_params(dyn, gradients=True)
     problem = Problem(SPEC)
     local = optimize(Problem(SPEC, evaluator=InProcessEvaluator(problem.paths,
                                                                 gradients=False)))

@@ -35,20 +35,25 @@ from ..wire.paths import path_digest, path_from_msg
 from ..wire.profiles import answer, infeasible
 from .lane import Lane
 from .main import run_node
-from .params import declare_settings, values
+from .params import accept, declare_settings, refuse, values
 
 
 # per-row arrays in one ProfileBatch, at most (one design at least): at N = 100 000 a
 # design's answer is 2.4 MB, and one message of many would hold the optimiser's GIL for
 # seconds while it takes them
 ANSWER_BYTES = 1 << 20
+# settings the node's lanes and publishers are made with: refused when set at run time
+START_ONLY = ('stream_joint_states', 'hot_path_thread', 'wire_codec')
 
 
 class DynamicsNode(Node):
     def __init__(self) -> None:
         super().__init__('dynamics_node')
-        self.settings = DynamicsSettings(**values(
-            self, DynamicsSettings, declare_settings(self, DynamicsSettings)))
+        self._names = declare_settings(self, DynamicsSettings)
+        self.settings = DynamicsSettings(**values(self, DynamicsSettings, self._names))
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(lambda _: setattr(
+            self, 'settings', DynamicsSettings(**values(self, DynamicsSettings, self._names))))
         self.name = self.get_fully_qualified_name()
         self.codec = codec(self.settings.wire_codec)
         self.paths: OrderedDict = OrderedDict()        # (path id, digest) -> Path
@@ -68,6 +73,19 @@ class DynamicsNode(Node):
         self._lanes = [Lane(self, t.type, t.name, t.qos, serve, self.settings.hot_path_thread)
                        for t, serve in ((topics.CANDIDATES, self._on_candidates),
                                         (topics.CANDIDATE_BATCHES, self._on_batches))]
+
+    def _validate(self, params):
+        """A parameter set at run time: the settings it makes, checked; the ones the node's
+        subscriptions and publishers are made with are refused (set them at start-up)."""
+        fixed = [p.name for p in params if p.name in START_ONLY]
+        if fixed:
+            return refuse(f'{fixed[0]} is set at start-up only '
+                          f'(--ros-args -p {fixed[0]}:=...)')
+        try:
+            DynamicsSettings(**values(self, DynamicsSettings, self._names, params))
+        except Exception as e:            # noqa: BLE001 - refused with the reason
+            return refuse(str(e))
+        return accept()
 
     def _reject(self, kind: str, reason: str) -> None:
         with self._lock:          # from the executor's thread and the lane's
