@@ -175,16 +175,25 @@ def test_evaluators_without_jacobians_are_searched_derivative_free(shared):
     assert out['objective'] == pytest.approx(exact.objective, rel=1e-6)
 
 
-def test_a_long_path_in_small_memory_through_the_graph(procs, ros):
-    """N = 20 001 with 2 MB of working memory for the dynamics node's evaluations (many
-    chunks) and the optimiser's: the optimum of the in-process search, lean answers."""
-    from conftest import Client
+def test_a_long_path_in_small_memory_through_the_graph(shared):
+    """N = 20 001 (the goal's path) with 2 MB of working memory for the dynamics nodes'
+    evaluations (many chunks) and the optimiser's, set at run time: the optimum of the
+    in-process search, lean answers."""
     spec = PathSpec(tuple(CASE['start']), tuple(CASE['goal']), duration=1.0, samples=20001)
-    procs.start('trajectory_node', 'trajectory_node', samples=20001, **CASE)
-    procs.start('dynamics_node', 'dyn', memory_mb=2.0, stream_joint_states=False)
-    procs.start('optimizer_node', 'optimizer_node', memory_mb=2.0,
-                record_joint_states='off')
-    out = Client(ros).optimize(run_id='long', timeout=300)
+    small = {'dyn_a': {'memory_mb': 2.0}, 'dyn_b': {'memory_mb': 2.0},
+             'optimizer_node': {'memory_mb': 2.0, 'record_joint_states': 'off'}}
+    from dimopt_ros.loop.config import DynamicsSettings, LoopSettings
+    dyn = {'memory_mb': DynamicsSettings().memory_mb}
+    default = {'dyn_a': dyn, 'dyn_b': dyn, 'optimizer_node': {
+        'memory_mb': SearchSettings().memory_mb,
+        'record_joint_states': LoopSettings().record_joint_states}}
+    for node, values in small.items():
+        assert all(r.successful for r in shared.set_params(node, **values))
+    try:
+        out = shared.optimize(goal('long', [make_path(spec)]), timeout=300)
+    finally:
+        for node, values in default.items():
+            shared.set_params(node, **values)
     local = in_process(spec, search=SearchSettings(memory_mb=2.0))
     assert out['success'], out['message']
     assert out['objective'] == pytest.approx(local.objective, rel=1e-9)
