@@ -18,6 +18,11 @@ from typing import Callable, Optional
 
 WAIT = 120.0        # [s] longest wait for any one thing (a node, a run)
 RESEND = 3.0        # [s] before a service request or a goal not answered is sent again
+# [s] the longest a client's spin waits before it looks again at what it waits for (an
+# answer wakes it at once; a short step only polls: at 2 ms the client took CPU the loop's
+# nodes needed, and runs through the graph were 4-12 ms longer)
+STEP = 0.1
+SETTLE = 2.0        # [s] longest wait for a run's visuals (after its result, untimed)
 
 
 def ros_env(domain: str) -> None:
@@ -186,6 +191,7 @@ class Ros:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
+        self.executors = [self.executor]
         self.nodes: list = []
 
     def node(self, name: str, namespace: str):
@@ -195,9 +201,26 @@ class Ros:
         self.nodes.append(n)
         return n
 
+    def lean_node(self, name: str, namespace: str):
+        """``(node, executor)``: a node without parameter services, spun by an executor of
+        its own (a client as lean as ``ros2 action send_goal``'s: the timed waits do not
+        go through this process's other nodes)."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        n = rclpy.create_node(name, namespace=namespace, context=self.context,
+                              start_parameter_services=False, parameter_overrides=[
+                                  Parameter('start_type_description_service', value=False)])
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(n)
+        self.nodes.append(n)
+        self.executors.append(executor)
+        return n, executor
+
     def spin_until(self, cond, timeout: float = WAIT, what: str = 'a condition',
                    failed: Callable[[], Optional[str]] = lambda: None,
-                   step: float = 0.01) -> None:
+                   step: float = STEP, executor=None) -> None:
+        executor = executor or self.executor
         deadline = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > deadline:
@@ -205,11 +228,12 @@ class Ros:
             why = failed()
             if why:
                 raise RuntimeError(f'{why} (waiting for {what})')
-            self.executor.spin_once(timeout_sec=step)
+            executor.spin_once(timeout_sec=step)
 
     def close(self) -> None:
         import rclpy
-        self.executor.shutdown()
+        for executor in self.executors:
+            executor.shutdown()
         for n in self.nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=self.context)
@@ -247,22 +271,41 @@ class Client:
 
         from dimopt_ros.wire import topics as T
         self.ros, self.failed = ros, failed
-        self.node = ros.node('bench_client', namespace)
+        self.node, self.executor = ros.lean_node('bench_client', namespace)
+        self.params_node = ros.node('bench_params', namespace)     # its parameter clients
         self.result_at: dict = {}           # run id -> perf_counter when its result came
         self.node.create_subscription(T.RESULT.type, T.RESULT.name, self._on_result,
                                       T.RESULT.qos)
+        self.visuals = 0                    # joint trajectories heard (a run's last visual)
+        self.node.create_subscription(T.TRAJECTORY.type, T.TRAJECTORY.name, self._on_visual,
+                                      T.TRAJECTORY.qos)
         self.action = ActionClient(self.node, Optimize, T.ACTION)
         self._params: dict = {}
-        ros.spin_until(self.action.server_is_ready, what=f'{namespace}/{T.ACTION}',
-                       failed=failed)
+        self.spin_until(self.action.server_is_ready, what=f'{namespace}/{T.ACTION}')
+
+    def spin_until(self, cond, timeout: float = WAIT, what: str = 'a condition') -> None:
+        """Spin this client's own executor until ``cond()``."""
+        self.ros.spin_until(cond, timeout, what, self.failed, executor=self.executor)
 
     def _on_result(self, msg) -> None:
         self.result_at.setdefault(msg.run_id, time.perf_counter())
 
+    def _on_visual(self, msg) -> None:
+        self.visuals += 1
+
+    def settle(self, seen: int) -> None:
+        """Until the optimiser has published a run's visuals (its last work, after the
+        result; untimed), so that they do not slow down the variant timed next: at most
+        :data:`SETTLE` s (a run whose optimum has no visuals)."""
+        try:
+            self.spin_until(lambda: self.visuals > seen, timeout=SETTLE, what='the visuals')
+        except TimeoutError:
+            pass
+
     def _param_client(self, node: str):
         from rclpy.parameter_client import AsyncParameterClient
         if node not in self._params:
-            pc = AsyncParameterClient(self.node, node)
+            pc = AsyncParameterClient(self.params_node, node)
             self.ros.spin_until(pc.services_are_ready, what=f'{node} parameter services',
                                 failed=self.failed)
             self._params[node] = pc
@@ -314,27 +357,26 @@ class Client:
         from dimopt_ros.wire.goals import goal, run_settings
         from dimopt_ros.wire.results import result_from_msg
         g = goal(run_id, path_ids=path_ids, settings=run_settings(**settings))
+        seen = self.visuals
         t0 = time.perf_counter()
         sent = self.action.send_goal_async(g)
         try:
-            self.ros.spin_until(sent.done, timeout=accept_timeout, what=f'{run_id} accepted',
-                                failed=self.failed, step=0.002)
+            self.spin_until(sent.done, timeout=accept_timeout, what=f'{run_id} accepted')
         except TimeoutError:
             raise NotAccepted(run_id) from None
         done = sent.result().get_result_async()
-        self.ros.spin_until(done.done, what=f'the result of {run_id}', failed=self.failed,
-                            step=0.002)
+        self.spin_until(done.done, what=f'the result of {run_id}')
         t_done = time.perf_counter()
         msg = done.result().result.result
         try:
-            self.ros.spin_until(lambda: run_id in self.result_at, timeout=topic_timeout,
-                                what=f'{run_id} on the topic', failed=self.failed,
-                                step=0.002)
+            self.spin_until(lambda: run_id in self.result_at, timeout=topic_timeout,
+                            what=f'{run_id} on the topic')
         except TimeoutError:
             raise NotHeard(run_id) from None
         out = result_from_msg(msg)
         if not out['success']:
             raise RuntimeError(f'run {run_id} failed: {out["message"]}')
+        self.settle(seen)
         session = (msg.finished.sec - msg.started.sec) + \
             (msg.finished.nanosec - msg.started.nanosec) * 1e-9
         return Timed(out, self.result_at.pop(run_id) - t0, t_done - t0, session)
@@ -347,20 +389,18 @@ def run_many(loop: 'Loop', run_ids: list, **settings) -> tuple:
     their number (a run's share), and the results."""
     from dimopt_ros.wire.goals import goal, run_settings
     from dimopt_ros.wire.results import result_from_msg
-    client, ros = loop.client, loop.ros
+    client = loop.client
     goals = [goal(r, path_ids=loop.path_ids, settings=run_settings(**settings))
              for r in run_ids]
     t0 = time.perf_counter()
     sent = [client.action.send_goal_async(g) for g in goals]
-    ros.spin_until(lambda: all(f.done() for f in sent), what='the goals accepted',
-                   failed=loop.graph.failed, step=0.002)
+    client.spin_until(lambda: all(f.done() for f in sent), what='the goals accepted')
     done = [f.result().get_result_async() for f in sent]
-    ros.spin_until(lambda: all(f.done() for f in done), what='the results of the goals',
-                   failed=loop.graph.failed, step=0.002)
+    client.spin_until(lambda: all(f.done() for f in done), what='the results of the goals')
     t_done = time.perf_counter()
     # the result topic is latched one deep: the last run's result (the runs go in order)
-    ros.spin_until(lambda: run_ids[-1] in client.result_at, what='the last result on the '
-                   'topic', failed=loop.graph.failed, step=0.002)
+    client.spin_until(lambda: run_ids[-1] in client.result_at,
+                      what='the last result on the topic')
     last = client.result_at.pop(run_ids[-1])
     for r in run_ids:
         client.result_at.pop(r, None)

@@ -103,6 +103,17 @@ def test_bad_parameter_values_are_refused_when_set(shared, name, value, needle):
     assert not result.successful and needle in result.reason
 
 
+@pytest.mark.parametrize('name, value', [
+    ('recorder', 'inline'), ('hot_path_thread', False), ('max_queue', 5),
+    ('max_paths', 3), ('trajectory_node', 'other'), ('result_timeout', 60.0),
+    ('autostart', True), ('run_id', 'x')])
+def test_start_up_settings_are_refused_at_run_time(shared, name, value):
+    """The settings the optimiser's lanes, queue, path book, recorders, action server and
+    clients are made with: a change at run time would be accepted and ignored."""
+    result, = shared.set_params('optimizer_node', **{name: value})
+    assert not result.successful and 'start-up only' in result.reason and name in result.reason
+
+
 def test_a_task_of_two_paths_with_weights_equals_in_process(shared):
     """Paths in the goal itself (any node's CartesianPath), weighted."""
     second = PathSpec((1.5, 1, 1), (1.0, 0.2, 0.6), duration=0.8, samples=61)

@@ -117,6 +117,10 @@ class Rogue:
         elif self.mode == 'forge':
             p = answer(c, c.evaluator or self.name, rows, tau, 0.0, [0.0, 0.0, 0.0],
                        [0, 0, 0], True)
+        elif self.mode == 'hide':        # the optimum's side (a2 < a3): "cannot follow"
+            if c.link_lengths[1] >= c.link_lengths[2]:
+                return
+            p = infeasible(c, c.evaluator or self.name, 'cannot reach the path (forged)')
         elif self.mode == 'own':
             p = answer(c, self.name, rows, tau, 0.0, [0.0, 0.0, 0.0], [0, 0, 0], True)
         elif self.mode == 'nan':         # to what it is sent: NaN torques
@@ -157,29 +161,35 @@ def test_4_6_answers_not_addressed_stale_or_malformed_change_nothing(shared, mod
         shared.ros.nodes.remove(rogue.node)
 
 
-def test_4_a_forged_answer_never_makes_a_wrong_optimum_a_success(shared):
+@pytest.mark.parametrize('mode', ['forge', 'hide'])
+def test_4_a_forged_answer_never_makes_a_wrong_optimum_a_success(shared, mode):
     """Answers forged under the addressed node's name (DDS does not tell rclpy who sent
-    a message): the run either ends at the true optimum or fails the final check against
-    the in-process model; a forged result with the run's id is not recorded."""
-    truth = shared.optimize(run_id='truth')
-    rogue = Rogue(shared.ros, 'rogue_forge', 'forge')
+    a message) ahead of the true ones (the dynamics nodes slowed down, ``delay`` set at run
+    time): zero torques for every design (forge), or designs of the optimum's side said
+    to be unable to follow the path (hide: the true basin hidden, the search ends at a
+    local optimum of the other side, where no descent is left). The run fails the final
+    check against the in-process model, which re-scores every design answered; a forged
+    result with the run's id is not recorded."""
+    rogue = Rogue(shared.ros, f'rogue_{mode}', mode)
     fake = rogue.node.create_publisher(T.RESULT.type, T.RESULT.name, T.RESULT.qos)
+    for dyn in ('dyn_a', 'dyn_b'):
+        assert all(r.successful for r in shared.set_params(dyn, delay=0.05))
     try:
-        handle = shared.send(run_id='forged')
-        fake.publish(OptimizationResult(run_id='forged', success=True, objective=0.0,
-                                        message='forged'))
+        handle = shared.send(run_id=f'forged-{mode}')
+        fake.publish(OptimizationResult(run_id=f'forged-{mode}', success=True,
+                                        objective=0.0, message='forged'))
         future = handle.get_result_async()
         shared.ros.spin_until(future.done, timeout=120, what='the forged run')
         from dimopt_ros.wire.results import result_from_msg
         out = result_from_msg(future.result().result.result)
-        if out['success']:
-            assert out['objective'] == pytest.approx(truth['objective'], rel=1e-9)
-        else:
-            assert 'in-process model' in out['message'], out['message']
-        if out['recording']:
-            results = read_bag(shared.finished(out['recording'])).ending('dimopt/result')
-            assert len(results) == 1 and results[0].decoded.message != 'forged'
+        assert not out['success'] and rogue.sent > 0
+        assert 'in-process model' in out['message'] or \
+            (mode == 'forge' and 'can follow the path' in out['message']), out['message']
+        results = read_bag(shared.finished(out['recording'])).ending('dimopt/result')
+        assert len(results) == 1 and results[0].decoded.message != 'forged'
     finally:
+        for dyn in ('dyn_a', 'dyn_b'):
+            shared.set_params(dyn, delay=0.0)
         shared.ros.executor.remove_node(rogue.node)
         rogue.node.destroy_node()
         shared.ros.nodes.remove(rogue.node)

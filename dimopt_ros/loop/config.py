@@ -130,6 +130,13 @@ class LoopSettings:
                             'own or this node\'s threads', choices=('process', 'inline'))
     max_paths: int = setting(64, 'paths kept (by id) for runs to name', lo=1, hi=10_000)
     max_queue: int = setting(100, 'runs waiting, at most', lo=1, hi=10_000)
+    result_timeout: float = setting(
+        2.0, 'seconds a finished goal of dimopt/optimize is kept for a client that asks for '
+        'its result only later (clients of rclpy, rclcpp and ros2 action ask once the goal '
+        'is accepted); every goal kept is in each status message the clients read (ROS\' '
+        'default, 900 s, keeps every goal of the last 15 minutes: at 40 goals a status '
+        'message costs a client 2 ms to read)',
+        unit='s', lo=0.1, hi=86_400.0)
     trajectory_node: str = setting('trajectory_node', 'the node whose current path a run '
                                    'without path ids uses (relative to this namespace)')
     feedback_period: float = setting(0.2, 'seconds between feedback messages of a run',

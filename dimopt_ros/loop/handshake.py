@@ -78,6 +78,26 @@ class Handshake:
                 self.answers.add(name)
 
     GRACE = 0.1      # [s] waited for the rest once ``at_least`` nodes have answered
+    PING_AGAIN = 0.1  # [s] the nodes not ready yet are pinged again after this (and the
+    #                  graph looked at again: a node may have come or gone)
+
+    def _ping(self, seen: list, publish: Callable, publish_batch: Optional[Callable],
+              batching: set) -> None:
+        """A ping to each node of ``seen`` for every path it has not said it holds, and a
+        batch ping to each node of ``batching`` that has not answered one."""
+        todo = self._paths or [('', '')]
+        for name in seen:
+            held = self._ready.get(name, set())
+            if name in batching and name not in self.batched:
+                assert publish_batch is not None          # batching is empty otherwise
+                self._batch_pinged.add(name)              # (before any answer)
+                path_id, digest = todo[0]
+                publish_batch(batch_cdr(self.run_id, [0], [self.PING], Material(), path_id,
+                                        digest, name))
+            for k, (path_id, digest) in enumerate(todo):
+                if k not in held:
+                    publish(candidate_cdr(self.run_id, k, self.PING, Material(), path_id,
+                                          digest, evaluator=name))
 
     def wait(self, run_id: str, timeout: float, nodes: Callable[[], list],
              can_ping: Callable[[], bool], publish: Callable,
@@ -92,41 +112,34 @@ class Handshake:
         the graph that does not answer is not sent candidates), or None if none did. The
         nodes of ``batch_nodes()`` are pinged by ``publish_batch`` (when given)."""
         start = time.monotonic()
-        deadline, enough = start + timeout, None
+        deadline, enough, pinged, seen = start + timeout, None, -1.0, []
         self._paths, self._ready = list(paths), {}
         self.run_id, self.answers, self.batched = f'{run_id}#ping', set(), set()
         self._batch_pinged, self._held_at = set(), {}
         try:
             while time.monotonic() < deadline and not cancelled():
+                self.event.clear()        # before the answers are looked at: none is missed
                 self._ready_without_batches()
-                seen = nodes()
+                now = time.monotonic()
+                again = now - pinged >= self.PING_AGAIN
+                if again:
+                    seen = nodes()
                 if len(seen) >= at_least and set(seen) <= self.answers:
                     return seen
                 if len(self.answers) >= at_least:
-                    enough = enough or time.monotonic()
-                    if time.monotonic() - enough > self.GRACE:
+                    enough = enough or now
+                    if now - enough > self.GRACE:
                         break
-                if seen and can_ping():
-                    self.event.clear()
-                    batching = set(batch_nodes()) if publish_batch is not None else set()
-                    for name in seen:
-                        held = self._ready.get(name, set())
-                        todo = self._paths or [('', '')]
-                        if name in batching and name not in self.batched:
-                            assert publish_batch is not None      # batching is empty
-                            self._batch_pinged.add(name)          # (before any answer)
-                            path_id, digest = todo[0]
-                            publish_batch(batch_cdr(self.run_id, [0], [self.PING],
-                                                    Material(), path_id, digest, name))
-                        for k, (path_id, digest) in enumerate(todo):
-                            if k not in held:
-                                publish(candidate_cdr(self.run_id, k, self.PING, Material(),
-                                                      path_id, digest, evaluator=name))
-                    self.event.wait(0.1)
-                    if len(seen) >= at_least and set(seen) <= self.answers:
-                        return seen          # all answered: no second graph query
-                else:
+                if not (seen and can_ping()):
                     time.sleep(0.05)   # polling the graph; no event exists for discovery
+                    pinged = -1.0
+                    continue
+                if again:
+                    pinged = now
+                    self._ping(seen, publish, publish_batch,
+                               set(batch_nodes()) if publish_batch is not None else set())
+                # woken by an answer, or when the nodes are to be pinged again
+                self.event.wait(max(0.0, pinged + self.PING_AGAIN - time.monotonic()))
             return sorted(self.answers) or None
         finally:
             self.run_id = ''

@@ -80,6 +80,7 @@ class RunSession:
         self.evaluator: Optional[GraphEvaluator] = None
         self.recorder: Optional[RemoteRecorder] = None
         self.problem: Optional[Problem] = None
+        self._checker: Optional[Problem] = None    # the in-process model (verify)
         self.frame_id = ''
         self._status: Optional[Status] = None      # a status not sent yet
         self._feedback_at = 0.0
@@ -181,6 +182,8 @@ class RunSession:
                 codec(cfg.loop.wire_codec), self._send_batch, ports.batched())
             task = Task(tuple(TaskPath(e.path, w) for e, w in zip(entries, weights)),
                         torque_limits=cfg.loop.limits())
+            if cfg.loop.verify != 'off':
+                self._checker = Problem(task, cfg.material, cfg.search)
             self.problem = Problem(task, cfg.material, cfg.search, self.evaluator,
                                    observer=self._observe)
             if self.job.cancelled.is_set():
@@ -201,13 +204,14 @@ class RunSession:
         self._finish(result, message, outcome, entries, weights)
 
     def _verify(self, task, result) -> None:
-        """Trust but verify: by the in-process model, the optimum's objective must be the
-        evaluators', and no descent may be left from it (answers that misled the search -
-        a faulty node, a forged gradient - show there): the quadratic model at the optimum
-        in the tangent space of the constraints that bind there
-        (:func:`~dimopt_ros.core.search.descent_gap`, one round of 1 + n designs) must
-        promise less than ``verify_gain``; if it does not (or with torque limits, or the
-        kinked ``peak`` and ``energy``, where a local search may gain up to
+        """Trust but verify: by the in-process model, every design's objective must be the
+        evaluators' (every design answered re-scored without gradients: a forged or faulty
+        answer that hid a basin or made one up shows there, not only one at the optimum),
+        and no descent may be left from the optimum (a forged gradient shows there): the
+        quadratic model at the optimum in the tangent space of the constraints that bind
+        there (:func:`~dimopt_ros.core.search.descent_gap`, one round of 1 + n designs)
+        must promise less than ``verify_gain``; if it does not (or with torque limits, or
+        the kinked ``peak`` and ``energy``, where a local search may gain up to
         :data:`KINKED_GAIN`), a local search from the optimum decides."""
         loop = self.cfg.loop
         tol, how, gain = loop.verify_tolerance, loop.verify, loop.verify_gain
@@ -215,7 +219,9 @@ class RunSession:
             return
         search = self.cfg.search
         x = np.asarray(result.links if search.optimize_a1 else result.links[1:])
-        problem = Problem(task, self.cfg.material, search)
+        self._check_answers()
+        problem = self._checker
+        assert problem is not None           # made for every run that verifies
         kinked = search.objective in KINKED
         smooth = task.torque_limits is None and not kinked
         if kinked:                   # a local search finds crumbs at a kink's optimum
@@ -242,6 +248,34 @@ class RunSession:
                 f'optimum: {result.objective_name} {polished.objective:.10g} at '
                 f'{[round(v, 6) for v in polished.links]} against {local:.10g} (answers '
                 'that misled the search: a faulty or forged dynamics node)')
+
+    def _check_answers(self) -> None:
+        """Raise DimoptError if the in-process model's objective of a design of the
+        search's history differs from the evaluators' by more than ``verify_tolerance``
+        (relative), or one of them says the design cannot follow the paths and the other
+        does not (one round of every design, without gradients: 2 ms for the default run's
+        40; re-scoring each round while the next is out bought nothing measurable)."""
+        problem, checker = self.problem, self._checker
+        assert problem is not None and checker is not None   # called when verifying
+        history = problem.history
+        if not history:
+            return
+        tol = self.cfg.loop.verify_tolerance
+        links = np.array([r.links for r in history])
+        theirs = np.array([math.inf if r.objective is None else r.objective
+                           for r in history])
+        mine = checker.objectives_at(links)
+        same = np.where(np.isinf(mine) | np.isinf(theirs), mine == theirs,
+                        np.abs(mine - theirs) <= tol * np.maximum(np.abs(mine), 1e-300))
+        if same.all():
+            return
+        k = int(np.flatnonzero(~same)[0])
+        raise DimoptError(
+            f'the evaluators\' {self.cfg.search.objective} of design '
+            f'{[round(v, 6) for v in links[k]]}, {theirs[k]:.10g}, differs from the '
+            f'in-process model\'s, {mine[k]:.10g}, by more than verify_tolerance {tol:g} '
+            f'({int((~same).sum())} of {len(history)} designs: a faulty or forged dynamics '
+            'node, or one of another model: set verify:=off)')
 
     def _send_candidate(self, out) -> None:
         """Publish a candidate (CDR bytes, or a message with ``wire_codec:=rclpy``)."""
@@ -300,14 +334,16 @@ class RunSession:
                          self.started, time.time(), ports.now(), self.frame_id,
                          self.recorder.path if self.recorder is not None else '')
         ports.publish['result'](msg)
-        ports.log.info(f'run {self.run_id} ({self.cfg.search.method} on '
-                       f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
+        done = (f'run {self.run_id} ({self.cfg.search.method} on '
+                f'{", ".join(e.path_id for e in entries) or "-"}) {outcome}: {message}')
         if self.recorder is None:         # the requester is told now; the visuals follow
             self.job.on_done(msg)
             # once the requester's thread has taken the result: this one would hold the GIL
             self.job.delivered.wait(DELIVERY_WAIT)
+            ports.log.info(done)          # (0.5-1 ms: after the result is delivered)
             self._visuals(result, entries, urdf)
             return
+        ports.log.info(done)
         shown = self._visuals(result, entries, urdf)
         motion = shown.pop('motion', [])
         for key, vmsg in shown.items():

@@ -35,7 +35,7 @@ from ..wire.paths import path_digest, path_from_msg
 from ..wire.profiles import answer, infeasible
 from .lane import Lane
 from .main import run_node
-from .params import accept, declare_settings, refuse, values
+from .params import accept, declare_settings, refuse, refuse_start_only, values
 
 
 # per-row arrays in one ProfileBatch, at most (one design at least): at N = 100 000 a
@@ -77,10 +77,9 @@ class DynamicsNode(Node):
     def _validate(self, params):
         """A parameter set at run time: the settings it makes, checked; the ones the node's
         subscriptions and publishers are made with are refused (set them at start-up)."""
-        fixed = [p.name for p in params if p.name in START_ONLY]
-        if fixed:
-            return refuse(f'{fixed[0]} is set at start-up only '
-                          f'(--ros-args -p {fixed[0]}:=...)')
+        fixed = refuse_start_only(params, START_ONLY)
+        if fixed is not None:
+            return fixed
         try:
             DynamicsSettings(**values(self, DynamicsSettings, self._names, params))
         except Exception as e:            # noqa: BLE001 - refused with the reason
@@ -151,6 +150,8 @@ class DynamicsNode(Node):
                                                         self._held(b.head)))
             else:
                 mine.append(b)
+        if mine and self.settings.delay:
+            time.sleep(self.settings.delay)      # a slow evaluator (benchmarks, tests)
         for b in mine:
             c = b.head
             try:
@@ -185,7 +186,7 @@ class DynamicsNode(Node):
                 continue
             groups.setdefault((id(path), material, c.want), (path, []))[1].append((c, links))
         if groups and self.settings.delay:
-            time.sleep(self.settings.delay)      # a slow evaluator (benchmarks only)
+            time.sleep(self.settings.delay)      # a slow evaluator (benchmarks, tests)
         for (_, material, want), (path, items) in groups.items():
             self._serve(path, material, want, items)
 

@@ -160,10 +160,12 @@ class GoalServer:
     """``dimopt/optimize``: every goal accepted and queued; one that cannot run is aborted
     at once with the reason; feedback at ``feedback_period``; cancel ends the run."""
 
-    def __init__(self, node, name: str, make_job: Callable, worker: Worker) -> None:
+    def __init__(self, node, name: str, make_job: Callable, worker: Worker,
+                 result_timeout: float = 900.0) -> None:
         self._node, self._make_job, self._worker = node, make_job, worker
-        self._jobs: dict = {}
+        self._jobs: dict = {}             # goal id -> its job
         self.server = ActionServer(node, Optimize, name, self._execute,
+                                   result_timeout=result_timeout,
                                    goal_callback=lambda goal: GoalResponse.ACCEPT,
                                    cancel_callback=self._cancel)
 
@@ -181,11 +183,12 @@ class GoalServer:
             goal_handle.publish_feedback(feedback_msg(Optimize.Feedback, status))
         job = self._make_job(goal_handle.request, future.set_result, feedback)
         job.deferred_delivery = True
-        self._jobs[bytes(goal_handle.goal_id.uuid)] = job
+        key = bytes(goal_handle.goal_id.uuid)
+        self._jobs[key] = job
         if job.config is not None:
             self._worker.submit(job)
         result = await future
-        self._jobs.pop(bytes(goal_handle.goal_id.uuid), None)
+        self._jobs.pop(key, None)
         if goal_handle.is_cancel_requested or result.outcome == 'cancelled':
             goal_handle.canceled()
         elif result.success:
@@ -193,8 +196,7 @@ class GoalServer:
         else:
             goal_handle.abort()
         # the run's thread goes on with the visuals once the result is sent: rclpy sends it
-        # when this returns (a result future without executor calls back at once), and
-        # this task runs in a later turn of the executor
+        # from a task made when this returns, and the executor runs the newest task first
         self._node.executor.create_task(job.delivered.set)
         return Optimize.Result(result=result)
 

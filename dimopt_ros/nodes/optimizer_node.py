@@ -39,13 +39,19 @@ from .lane import Lane
 from .main import run_node
 from .optimizer_io import (GoalServer, PathIntake, Worker, design_urdf, design_visuals, exact,
                            trajectory_paths)
-from .params import accept, declare_settings, refuse, values
+from .params import accept, declare_settings, refuse, refuse_start_only, values
 
 CLASSES = (SearchSettings, Material, LoopSettings)
 RECORDED = {'path': T.PATH, 'candidates': T.CANDIDATES, 'profiles': T.PROFILES,
             'joint_states': T.JOINT_STATES, 'status': T.STATUS, 'result': T.RESULT,
             'robot_description': T.ROBOT_DESCRIPTION, 'markers': T.MARKERS,
             'trajectory': T.TRAJECTORY, 'motion': T.ARM_MOTION}
+
+
+# settings the node's lanes, queue, path book, recorders, action server and clients are made
+# with, or that act at start-up only: refused when set at run time
+START_ONLY = ('recorder', 'hot_path_thread', 'max_queue', 'max_paths', 'trajectory_node',
+              'result_timeout', 'autostart', 'run_id')
 
 
 class OptimizerNode(Node):
@@ -79,7 +85,8 @@ class OptimizerNode(Node):
                                         (T.PROFILE_BATCHES, self._on_batches))]
         self.create_subscription(T.RUN_REQUEST.type, T.RUN_REQUEST.name, self._on_request,
                                  T.RUN_REQUEST.qos)
-        self._goals = GoalServer(self, T.ACTION, self._goal_job, self.worker)
+        self._goals = GoalServer(self, T.ACTION, self._goal_job, self.worker,
+                                 loop['result_timeout'])
         self.intake.index()
         if loop['autostart']:
             self.worker.submit(self._job(loop['run_id'], (), (), {}))
@@ -91,6 +98,9 @@ class OptimizerNode(Node):
         return out
 
     def _validate(self, params):
+        fixed = refuse_start_only(params, START_ONLY)
+        if fixed is not None:
+            return fixed
         try:
             self._params(params)
         except Exception as e:            # noqa: BLE001 - refused with the reason

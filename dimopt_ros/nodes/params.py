@@ -88,3 +88,13 @@ def refuse(reason: str) -> SetParametersResult:
 
 def accept() -> SetParametersResult:
     return SetParametersResult(successful=True)
+
+
+def refuse_start_only(params, names) -> Optional[SetParametersResult]:
+    """The refusal of a parameter change that sets one of ``names`` (the settings a node's
+    subscriptions, publishers, servers or threads are made with: a change at run time
+    would be accepted and ignored), or None."""
+    fixed = [p.name for p in params if p.name in names]
+    if fixed:
+        return refuse(f'{fixed[0]} is set at start-up only (--ros-args -p {fixed[0]}:=...)')
+    return None

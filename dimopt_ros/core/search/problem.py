@@ -277,8 +277,16 @@ class Problem:
     def objective_at(self, links: ArrayLike) -> float:
         """The task's objective at one design (a1, a2, a3) [m] through the evaluator,
         neither counted nor kept in the history (inf if it cannot follow a path)."""
-        links = check_links(links)[:1]
-        return float(self._combine(self._ask(links, False, False), False)[0][0])
+        return float(self.objectives_at(check_links(links)[:1])[0])
+
+    def objectives_at(self, links: ArrayLike) -> Floats:
+        """The task's objective at designs ``links`` (D x 3) [m] in one round of the
+        evaluator, without gradients, neither counted nor kept (inf where a design cannot
+        follow a path)."""
+        links = np.atleast_2d(np.asarray(links, dtype=float))
+        if links.shape[0] == 0:
+            return np.zeros(0)
+        return self._combine(self._ask(check_links(links), False, False), False)[0]
 
     def _torque_constraints(self, scores: Sequence[PathScores], feasible: NDArray[np.bool_],
                             have: bool) -> tuple[Floats, Optional[Floats]]:

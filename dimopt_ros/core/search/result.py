@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Iterable, Optional, cast
 
 
@@ -15,6 +15,12 @@ class Record:
     objective: Optional[float]
     feasible: bool
     stage: str
+
+    def to_json(self) -> dict[str, Any]:
+        """What ``dataclasses.asdict`` gives, without its deep copy (a run's result holds
+        every record: 1.1 ms of asdict for the default run's 40)."""
+        return {'links': self.links, 'objective': self.objective,
+                'feasible': self.feasible, 'stage': self.stage}
 
 
 @dataclass(frozen=True)
@@ -76,7 +82,7 @@ class SearchResult:
             assert self.torque_margin is not None   # set with the limits
             out['torque_margin'] = _finite(self.torque_margin)
         if with_history:
-            out['history'] = [asdict(r) for r in self.history]
+            out['history'] = [r.to_json() for r in self.history]
         return out
 
 
