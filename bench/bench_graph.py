@@ -36,6 +36,9 @@ d. a slow evaluator (2 dynamics nodes sleeping delay:=0.02 s a batch): wall time
 e. dynamics nodes that withhold gradients (gradients:=false): evaluations, rounds, wall
    time and gap to the exact optimum against the loop with gradients (goal: <= 150
    evaluations to 1e-6 of the optimum).
+The client is a node of its own (no parameter services) spun by an executor of its own,
+which asks for a result when its goal is accepted and waits for the run's visuals before
+the next variant runs (untimed); the loops keep a finished goal 2 s (result_timeout).
 Uses its own ROS_DOMAIN_ID (77 unless set) and discovery on this machine.
 Run: make bench (or .venv/bin/python bench/bench_graph.py [--rounds R] [--parts abcde]).
 """
@@ -75,6 +78,10 @@ KEEP = 5.0          # [%] what a speed mechanism must buy to be kept
 DELAY = 0.02        # [s] the slow evaluator's sleep per batch
 GROUP = 4           # goals sent at once (what a study of runs one after another pays)
 RUN_IDS = itertools.count(1)
+# [s] the loops' result_timeout: this client asks for each result when its goal is
+# accepted, and the hundreds of goals a benchmark sends would otherwise all be in every
+# status message of the action (2-4 ms a goal at 60), which a user's run does not pay
+RESULT_TIMEOUT = 2.0
 
 
 def run_id(tag: str) -> str:
@@ -109,7 +116,8 @@ class Bench:
              env=None, warm: bool = True, samples: int = 101) -> common.Loop:
         """A loop of the default case (not recorded unless ``optimizer`` says), warmed up
         (``warm``: else only its processes started)."""
-        opt = {'record': False, 'bag_dir': str(self.bags), **(optimizer or {})}
+        opt = {'record': False, 'bag_dir': str(self.bags), 'result_timeout': RESULT_TIMEOUT,
+               **(optimizer or {})}
         loop = common.Loop(self.ros, tag, self.tmp / 'log', dict(TRAJ, samples=samples),
                            opt, dynamics, dynamics_params, env)
         self.loops.append(loop)

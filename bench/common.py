@@ -276,9 +276,11 @@ class Client:
         self.result_at: dict = {}           # run id -> perf_counter when its result came
         self.node.create_subscription(T.RESULT.type, T.RESULT.name, self._on_result,
                                       T.RESULT.qos)
-        self.visuals = 0                    # joint trajectories heard (a run's last visual)
-        self.node.create_subscription(T.TRAJECTORY.type, T.TRAJECTORY.name, self._on_visual,
-                                      T.TRAJECTORY.qos)
+        # joint trajectories heard (a run's last visual; on the other node: reading one
+        # costs 2 ms, which the timed waits would pay when it comes before the result)
+        self.visuals = 0
+        self.params_node.create_subscription(T.TRAJECTORY.type, T.TRAJECTORY.name,
+                                             self._on_visual, T.TRAJECTORY.qos)
         self.action = ActionClient(self.node, Optimize, T.ACTION)
         self._params: dict = {}
         self.spin_until(self.action.server_is_ready, what=f'{namespace}/{T.ACTION}')
@@ -298,7 +300,8 @@ class Client:
         result; untimed), so that they do not slow down the variant timed next: at most
         :data:`SETTLE` s (a run whose optimum has no visuals)."""
         try:
-            self.spin_until(lambda: self.visuals > seen, timeout=SETTLE, what='the visuals')
+            self.ros.spin_until(lambda: self.visuals > seen, timeout=SETTLE,
+                                what='the visuals', failed=self.failed)
         except TimeoutError:
             pass
 

@@ -131,11 +131,10 @@ class LoopSettings:
     max_paths: int = setting(64, 'paths kept (by id) for runs to name', lo=1, hi=10_000)
     max_queue: int = setting(100, 'runs waiting, at most', lo=1, hi=10_000)
     result_timeout: float = setting(
-        2.0, 'seconds a finished goal of dimopt/optimize is kept for a client that asks for '
-        'its result only later (clients of rclpy, rclcpp and ros2 action ask once the goal '
-        'is accepted); every goal kept is in each status message the clients read (ROS\' '
-        'default, 900 s, keeps every goal of the last 15 minutes: at 40 goals a status '
-        'message costs a client 2 ms to read)',
+        900.0, 'seconds a finished goal of dimopt/optimize is kept for a client that asks '
+        'for its result later (ROS\' default); every goal kept is in each status message the '
+        'action\'s clients read (at 40 goals a message costs a client 2 ms): a client that '
+        'sends many goals and asks for each result as its goal is accepted may lower it',
         unit='s', lo=0.1, hi=86_400.0)
     trajectory_node: str = setting('trajectory_node', 'the node whose current path a run '
                                    'without path ids uses (relative to this namespace)')
