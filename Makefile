@@ -45,14 +45,18 @@ $(STAMPS)/package: $(STAMPS)/msgs setup.py setup.cfg package.xml resource/dimopt
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps \
 	    --no-build-isolation -e .
 	$(PY) dimopt_ros/devtools/finish_install.py
+	@echo '== type-checking once (mypy keeps its cache: make test then checks what changed)'
+	-$(PY) -m mypy dimopt_ros > /dev/null
 	@touch $@
 
 # --dist loadscope: a module's tests on one worker, so that its module fixtures (a shared
-# loop of node processes, a recorded run) start once, not once per worker
+# loop of node processes, a recorded run) start once, not once per worker; three workers on
+# two cores: the tests wait on node processes and DDS for a fifth of their time (measured:
+# 118 s against 132 s with two)
 test: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py
 	$(PY) -m mypy dimopt_ros
-	$(PY) -m pytest -q -n 2 --dist loadscope tests
+	$(PY) -m pytest -q -n 3 --dist loadscope tests
 
 lint: setup
 	$(PY) -m flake8 dimopt_ros tests bench launch setup.py

@@ -116,16 +116,19 @@ def test_the_arm_is_published_and_recorded_for_rviz_and_foxglove(shared):
         assert len(bag.ending(suffix)) == 1, suffix
 
 
-def test_the_trajectory_node_publishes_a_task_file(procs, ros, tmp_path):
+def test_the_trajectory_node_publishes_a_task_file(shared, tmp_path):
+    """(``task_file`` set at run time; a run that names no path takes the task's paths
+    and weights)"""
     task = tmp_path / 'task.yaml'
     task.write_text('gravity: 9.81\npaths:\n'
                     '  - {start: [1.5, 0, 1], goal: [1.5, 1, 1], duration: 1.0, weight: 1}\n'
                     '  - {start: [1.5, 1, 1], goal: [1.0, 0.2, 0.6], duration: 0.8, '
                     'weight: 2}\n')
-    procs.start('trajectory_node', 'trajectory_node', task_file=str(task))
-    procs.start('dynamics_node', 'dyn')
-    procs.start('optimizer_node', 'optimizer_node', gravity=9.81)
-    out = Client(ros).optimize(run_id='task-file')
+    assert shared.set_params('trajectory_node', task_file=str(task))[0].successful
+    try:
+        out = shared.optimize(run_id='task-file', settings=run_settings(gravity=9.81))
+    finally:
+        shared.set_params('trajectory_node', task_file='')
     from dimopt_ros.core.task import load_task
     loaded = load_task(str(task))
     local = optimize(Problem(loaded.task, Material(gravity=9.81)))

@@ -21,13 +21,17 @@ def test_ament_index_lists_both_packages():
     assert os.path.exists(os.path.join(share, 'launch', 'design_loop.launch.py'))
 
 
-@pytest.mark.parametrize('exe', NODES + ['dimopt'])
-def test_executable_resolves_and_prints_help(exe):
-    path = executable(exe)
-    assert os.access(path, os.X_OK), path
-    res = subprocess.run([path, '--help'], capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr
-    assert 'usage:' in res.stdout
+def test_every_executable_resolves_and_prints_help():
+    """(all at once: each is an interpreter starting)"""
+    paths = {exe: executable(exe) for exe in NODES + ['dimopt']}
+    for exe, path in paths.items():
+        assert os.access(path, os.X_OK), path
+    runs = {exe: subprocess.Popen([path, '--help'], stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+            for exe, path in paths.items()}
+    for exe, p in runs.items():
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0 and 'usage:' in out, (exe, err)
 
 
 def test_trajectory_node_starts_and_publishes(procs, ros):
@@ -39,15 +43,16 @@ def test_trajectory_node_starts_and_publishes(procs, ros):
     assert len(got[0].times) == 12 and got[0].path_id      # 11 instants, the knot twice
 
 
-@pytest.mark.parametrize('exe', ['dynamics_node', 'optimizer_node'])
-def test_node_keeps_running_until_interrupted(procs, ros, exe):
-    p = procs.start(exe, exe)
+def test_the_nodes_keep_running_until_interrupted(procs, ros):
+    exes = ('dynamics_node', 'optimizer_node')
+    started = {exe: procs.start(exe, exe) for exe in exes}
     probe = ros.node('probe')
-    ros.spin_until(lambda: exe in probe.get_node_names(), what=f'{exe} to appear')
-    assert p.poll() is None
-    procs.expected_dead.add(exe)
+    ros.spin_until(lambda: set(exes) <= set(probe.get_node_names()), what='the nodes')
+    assert all(p.poll() is None for p in started.values())
+    procs.expected_dead.update(exes)
     procs.stop_all()
-    assert p.returncode == 0, procs.log(exe)
+    for exe, p in started.items():
+        assert p.returncode == 0, procs.log(exe)
 
 
 def test_the_nodes_take_the_packaged_fast_dds_profile_unless_one_is_set(monkeypatch):
@@ -94,6 +99,7 @@ def test_fast_dds_takes_the_profile_a_node_process_gets(procs, ros):
 
 
 def test_a_bad_parameter_at_start_up_is_one_line_and_exit_2(procs):
+    started = {}
     for exe, params, needle in (
             ('trajectory_node', {'duration': 1e-300}, 'duration'),
             ('dynamics_node', {'memory_mb': -1.0}, 'memory_mb'),
@@ -101,7 +107,8 @@ def test_a_bad_parameter_at_start_up_is_one_line_and_exit_2(procs):
             ('optimizer_node', {'method': 'globl'}, 'method')):
         name = f'{exe}_{needle}'
         procs.expected_dead.add(name)
-        p = procs.start(exe, name, **params)
+        started[name] = (exe, needle, procs.start(exe, name, **params))   # all at once
+    for name, (exe, needle, p) in started.items():
         assert p.wait(timeout=60) == 2, procs.log(name)
         last = procs.log(name).strip().splitlines()[-1]
         assert last.startswith(f'{exe}: error:') and needle in last, last

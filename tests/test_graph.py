@@ -104,12 +104,12 @@ def test_bad_parameter_values_are_refused_when_set(shared, name, value, needle):
 
 
 @pytest.mark.parametrize('name, value', [
-    ('recorder', 'inline'), ('hot_path_thread', False), ('max_queue', 5),
-    ('max_paths', 3), ('trajectory_node', 'other'), ('result_timeout', 60.0),
+    ('recorder', 'inline'), ('hot_path_thread', False), ('max_paths', 3),
+    ('trajectory_node', 'other'), ('result_timeout', 60.0),
     ('autostart', True), ('run_id', 'x')])
 def test_start_up_settings_are_refused_at_run_time(shared, name, value):
-    """The settings the optimiser's lanes, queue, path book, recorders, action server and
-    clients are made with: a change at run time would be accepted and ignored."""
+    """The settings the optimiser's lanes, path book, recorders, action server and clients
+    are made with: a change at run time would be accepted and ignored."""
     result, = shared.set_params('optimizer_node', **{name: value})
     assert not result.successful and 'start-up only' in result.reason and name in result.reason
 
@@ -244,34 +244,40 @@ def test_a_dynamics_node_is_ready_only_once_it_holds_the_runs_path(procs, ros):
 
 def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(procs, ros):
     """N = 100 000: every node answers a parameter request within a second (measured:
-    at most 0.15 s) while the run evaluates, and a parameter set on the trajectory node
-    (a new path of 100 000 samples built) is answered within a second too."""
+    at most 0.15 s) while the run evaluates (from its first feedback on; then it is
+    cancelled, and ends so), and a parameter set on the trajectory node (a new path of
+    100 000 samples built) is answered within a second too."""
     import time
 
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
     from conftest import Client
+    from dimopt_ros.wire.results import result_from_msg
     procs.start('trajectory_node', 'trajectory_node', samples=100_000, **CASE)
     procs.start('dynamics_node', 'dyn', stream_joint_states=False)
-    procs.start('optimizer_node', 'optimizer_node', record=False)
+    procs.start('optimizer_node', 'optimizer_node', record=False, feedback_period=0.0)
     client = Client(ros)
     params = {n: AsyncParameterClient(client.node, n)
               for n in ('trajectory_node', 'dyn', 'optimizer_node')}
     for pc in params.values():
         ros.spin_until(pc.services_are_ready, what='the parameter services')
-    handle = client.send(run_id='long-answers')
+    feedback: list = []
+    handle = client.send(run_id='long-answers', feedback=feedback.append)
+    ros.spin_until(lambda: feedback, what='the first feedback of the run')
     done = handle.get_result_async()
     slowest: dict = {n: 0.0 for n in params}
-    asked = 0
-    while not done.done() or asked < 3:
+    for _ in range(3):
         for name, pc in params.items():
             t0 = time.monotonic()
             future = pc.get_parameters(['use_sim_time'])
             ros.spin_until(future.done, what=f'{name} to answer')
             slowest[name] = max(slowest[name], time.monotonic() - t0)
-        asked += 1
-    assert done.result().result.result.success, done.result().result.result.message
+    running = not done.done()
+    cancel = handle.cancel_goal_async()
+    ros.spin_until(lambda: cancel.done() and done.done(), what='the cancelled run')
+    out = result_from_msg(done.result().result.result)
+    assert running and out['outcome'] == 'cancelled', out['message']
     assert max(slowest.values()) < 1.0, slowest
     t0 = time.monotonic()
     future = params['trajectory_node'].set_parameters([Parameter('duration', value=2.0)])

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from dimopt_msgs.msg import CartesianPath, OptimizationResult, ProfileBatch, RunRequest
 
-from conftest import CASE, WAIT, Client, Ros, new_namespace
+from conftest import CASE, WAIT, Client, Procs, Ros, new_namespace
 from dimopt_ros.core.evaluate import Material
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.recording.reader import read_bag
@@ -87,6 +87,12 @@ class Rogue:
         self.node.create_subscription(T.CANDIDATE_BATCHES.type, T.CANDIDATE_BATCHES.name,
                                       self._on_batch, T.CANDIDATE_BATCHES.qos, raw=True)
 
+    def drop(self, ros: Ros) -> None:
+        """Leave the graph (a test on a shared loop ends with it)."""
+        ros.executor.remove_node(self.node)
+        self.node.destroy_node()
+        ros.nodes.remove(self.node)
+
     def _on_batch(self, data: bytes) -> None:
         for c in read_batch(data).candidates():
             self._handle(c)
@@ -156,9 +162,7 @@ def test_4_6_answers_not_addressed_stale_or_malformed_change_nothing(shared, mod
         assert len(bag.ending('dimopt/result')) == 1 and bag.ending('dimopt/status')
         assert bag.run_metadata()['outcome'] == 'succeeded'
     finally:
-        shared.ros.executor.remove_node(rogue.node)
-        rogue.node.destroy_node()
-        shared.ros.nodes.remove(rogue.node)
+        rogue.drop(shared.ros)
 
 
 @pytest.mark.parametrize('mode', ['forge', 'hide'])
@@ -190,42 +194,59 @@ def test_4_a_forged_answer_never_makes_a_wrong_optimum_a_success(shared, mode):
     finally:
         for dyn in ('dyn_a', 'dyn_b'):
             shared.set_params(dyn, delay=0.0)
-        shared.ros.executor.remove_node(rogue.node)
-        rogue.node.destroy_node()
-        shared.ros.nodes.remove(rogue.node)
+        rogue.drop(shared.ros)
+
+
+@pytest.fixture(scope='module')
+def lone(tmp_path_factory):
+    """A loop without dynamics nodes (a trajectory node and an optimiser), for the tests
+    whose own evaluator is the only one, with a client."""
+    procs = Procs(tmp_path_factory.mktemp('lone'), new_namespace())
+    procs.start('trajectory_node', 'trajectory_node', **CASE)
+    procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
+    ros = Ros(procs.ns)
+    ros.watch = procs.watch
+    client = Client(ros)
+    client.procs = procs
+    yield client
+    ros.close()
+    procs.stop_all()
 
 
 @pytest.mark.parametrize('mode, needle, relaxed', [
     ('liar', 'in-process model', 'off'), ('flat', 'finds a better design', 'value')])
-def test_12_answers_that_mislead_fail_the_final_check_unless_told(procs, ros, mode, needle,
+def test_12_answers_that_mislead_fail_the_final_check_unless_told(lone, mode, needle,
                                                                   relaxed):
     """The only evaluator answers consistent torques of another model (liar: the run fails
     naming the difference), or the right torques and objective with a zero gradient (flat:
     the search stops on false first-order conditions; the descent left at its optimum, and
     the local search it calls for, find better): the run fails; with the check relaxed
-    (verify:=off, an evaluator of another model; verify:=value, the objective only) it
+    (verify:=off, an evaluator of another model; verify:=value, the objectives only) it
     succeeds."""
-    procs.start('trajectory_node', 'trajectory_node', **CASE)
-    procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
-    client = Client(ros)
-    Rogue(ros, mode, mode)
-    out = client.optimize(run_id=f'{mode}-run')
-    assert not out['success'] and needle in out['message'], out['message']
-    assert all(r.successful for r in client.set_params('optimizer_node', verify=relaxed))
-    out = client.optimize(run_id=f'{mode}-run-{relaxed}')
-    assert out['success'], out['message']
+    rogue = Rogue(lone.ros, mode, mode)
+    try:
+        out = lone.optimize(run_id=f'{mode}-run')
+        assert not out['success'] and needle in out['message'], out['message']
+        assert all(r.successful for r in lone.set_params('optimizer_node', verify=relaxed))
+        out = lone.optimize(run_id=f'{mode}-run-{relaxed}')
+        assert out['success'], out['message']
+    finally:
+        lone.set_params('optimizer_node', verify='optimum')
+        rogue.drop(lone.ros)
 
 
-def test_12_a_faulty_node_is_avoided_like_a_silent_one(procs, ros):
+def test_12_a_faulty_node_is_avoided_like_a_silent_one(shared):
     """One dynamics node answers malformed profiles to whatever it is sent; the healthy
-    one takes its candidates and the run succeeds."""
-    procs.loop(dynamics=('healthy',), timeout=2.0, min_evaluators=2)
-    client = Client(ros)
-    faulty = Rogue(ros, 'faulty', 'nan')
-    out = client.optimize(run_id='faulty-run')
-    assert out['success'], out['message']
-    assert faulty.sent > 0
-    assert set(out['evaluations_per_node']) == {f'{ros.ns}/healthy'}
+    ones take its candidates and the run succeeds."""
+    faulty = Rogue(shared.ros, 'faulty', 'nan')
+    try:
+        out = shared.optimize(run_id='faulty-run')
+        assert out['success'], out['message']
+        assert faulty.sent > 0
+        assert set(out['evaluations_per_node']) == {f'{shared.ros.ns}/dyn_a',
+                                                    f'{shared.ros.ns}/dyn_b'}
+    finally:
+        faulty.drop(shared.ros)
 
 
 def test_5_huge_ids_and_paths_are_rejected_before_use_or_storage(shared):
@@ -301,14 +322,17 @@ def test_11_every_request_is_answered_also_in_a_burst_and_when_refused(shared):
     assert not unknown['success'] and "'nowhere'" in unknown['message']
 
 
-def test_11_a_full_queue_says_so(procs, ros):
-    procs.loop(max_queue=1, timeout=2.0)
-    client = Client(ros)
-    client.matched()
-    for k in range(6):
-        client.request_pub.publish(RunRequest(run_id=f'q-{k}'))
-    outs = [client.result(f'q-{k}') for k in range(6)]
-    assert any('queue full' in o['message'] for o in outs)
+def test_11_a_full_queue_says_so(shared):
+    """(``max_queue`` set at run time: the next request finds the new bound)"""
+    assert shared.set_params('optimizer_node', max_queue=1)[0].successful
+    try:
+        shared.matched()
+        for k in range(6):
+            shared.request_pub.publish(RunRequest(run_id=f'q-{k}'))
+        outs = [shared.result(f'q-{k}') for k in range(6)]
+    finally:
+        shared.set_params('optimizer_node', max_queue=100)
+    assert any('queue full (1 runs waiting)' in o['message'] for o in outs)
     assert any(o['success'] for o in outs)
 
 
@@ -338,7 +362,8 @@ def test_sigkill_of_a_dynamics_node_mid_run_is_survived(procs, ros):
     procs.loop(dynamics=('dyn_a', 'dyn_b'), samples=2001, timeout=1.0, min_evaluators=2,
                method='dfp')
     client = Client(ros)
-    handle = client.send(run_id='kill-one')
+    # (a budget: the run goes on after the kill only as long as it needs to show it)
+    handle = client.send(run_id='kill-one', settings=run_settings(max_evaluations=40))
     client.ros.spin_until(lambda: any(s.run_id == 'kill-one' and s.evaluations >= 15
                                       for s in client.status), what='15 evaluations')
     procs.expected_dead.add('dyn_b')
@@ -351,28 +376,34 @@ def test_sigkill_of_a_dynamics_node_mid_run_is_survived(procs, ros):
     assert out['evaluations_per_node'].get(f'{ros.ns}/dyn_a', 0) > 0
 
 
-@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGKILL])
-def test_a_killed_optimiser_leaves_a_complete_recording(procs, ros, sig):
+def test_a_killed_optimiser_leaves_a_complete_recording(procs, ros):
+    """SIGTERM: the run ends interrupted, its file finished by the node, exit code 0; then
+    SIGKILL of a second optimiser of the same loop: its recorder process finishes the
+    file."""
+    from dimopt_ros.recording.reader import is_finished
     procs.loop(samples=2001, method='dfp')
     client = Client(ros)
-    client.send(run_id='killed')
-    client.ros.spin_until(lambda: any(s.run_id == 'killed' and s.evaluations >= 10
-                                      for s in client.status), what='10 evaluations')
-    victim = procs.procs['optimizer_node']
-    procs.expected_dead.add('optimizer_node')
-    victim.send_signal(sig)
-    victim.wait(timeout=WAIT)
-    path = str(procs.tmp / 'bags' / 'killed.mcap')
-    deadline = time.monotonic() + WAIT
-    from dimopt_ros.recording.reader import is_finished
-    while not is_finished(path):
-        assert time.monotonic() < deadline, 'the recording was not finished'
-        time.sleep(0.05)
-    bag = read_bag(path)
-    assert bag.run_metadata()['outcome'] == 'interrupted'
-    assert len(bag.ending('candidates')) >= 10 and bag.ending('dimopt/path')
-    if sig == signal.SIGTERM:
-        assert victim.returncode == 0, procs.log('optimizer_node')[-3000:]
+    for sig, name in ((signal.SIGTERM, 'optimizer_node'), (signal.SIGKILL, 'optimizer_2')):
+        if name != 'optimizer_node':
+            procs.start('optimizer_node', name, method='dfp')
+        run_id = f'killed-{sig.name.lower()}'
+        client.send(run_id=run_id)
+        client.ros.spin_until(lambda: any(s.run_id == run_id and s.evaluations >= 10
+                                          for s in client.status), what='10 evaluations')
+        victim = procs.procs[name]
+        procs.expected_dead.add(name)
+        victim.send_signal(sig)
+        victim.wait(timeout=WAIT)
+        path = str(procs.tmp / 'bags' / f'{run_id}.mcap')
+        deadline = time.monotonic() + WAIT
+        while not is_finished(path):
+            assert time.monotonic() < deadline, f'{sig.name}: the recording was not finished'
+            time.sleep(0.05)
+        bag = read_bag(path)
+        assert bag.run_metadata()['outcome'] == 'interrupted'
+        assert len(bag.ending('candidates')) >= 10 and bag.ending('dimopt/path')
+        if sig == signal.SIGTERM:
+            assert victim.returncode == 0, procs.log(name)[-3000:]
 
 
 def test_node_names_of_the_namespace_are_unique():

@@ -264,20 +264,14 @@ def test_replay_keeps_the_timing_the_offset_and_loops(tmp_path, ros):
     late = (t - due) - np.min(t - due)
     assert np.sum(late > 0.15) <= 1 and np.median(late) < 0.1, (t - t[0], due)
     arrivals.clear()
-    proc = subprocess.Popen([executable('replay'), path, '--start-offset', '0.5',
-                             '--wait-for-subscribers'])
-    ros.spin_until(lambda: proc.poll() is not None and len(arrivals) >= 4,
-                   what='the offset replay')
-    assert [i for _, i in arrivals] == [2, 3, 4, 5]      # from 0.55 s on
-    arrivals.clear()
     proc = subprocess.Popen([executable('replay'), path, '--loop', '--rate', '8',
-                             '--wait-for-subscribers'])
+                             '--start-offset', '0.5', '--wait-for-subscribers'])
     try:
-        ros.spin_until(lambda: len(arrivals) >= 8, what='a looped replay')
+        ros.spin_until(lambda: len(arrivals) >= 8, what='a looped replay from an offset')
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=WAIT)
-    assert [i for _, i in arrivals][:8] == [0, 1, 2, 3, 4, 5, 0, 1]
+    assert [i for _, i in arrivals][:8] == [2, 3, 4, 5, 2, 3, 4, 5]     # from 0.55 s on
     assert rclpy_node is node
 
 

@@ -94,10 +94,13 @@ class Worker:
     """Runs jobs one after another in a thread of its own; every job is answered, a
     refused one at once (its ``on_done`` gets the failed result ``refused(job, why)``)."""
 
-    def __init__(self, node, ports, max_queue: int,
+    def __init__(self, node, ports, max_queue: Callable[[], int],
                  refused: Callable[[Job, str], object]) -> None:
+        """``max_queue()``: the runs that may wait now (a parameter, set at run time)."""
         self._node, self.ports, self._refused = node, ports, refused
-        self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        self._max_queue = max_queue
+        self._queue: queue.Queue = queue.Queue()
+        self._lock = threading.Lock()
         self.current: Optional[Job] = None
         self._ids: set = set()
         self.thread = threading.Thread(target=self._serve, daemon=True, name='runs')
@@ -110,11 +113,14 @@ class Worker:
             job.on_done(self._refused(job, f'run_id={run_id!r}: already used by a run of '
                                            'this node'))
             return False
-        try:
-            self._queue.put_nowait(job)
-        except queue.Full:
+        with self._lock:          # (from the executor's thread only; and at start-up)
+            limit = self._max_queue()
+            full = self._queue.qsize() >= limit
+            if not full:
+                self._queue.put_nowait(job)
+        if full:
             job.on_done(self._refused(job, f'run {run_id} refused: queue full '
-                                           f'({self._queue.maxsize} runs waiting)'))
+                                           f'({limit} runs waiting)'))
             return False
         self._ids.add(run_id)
         self.ports.publish['status'](status_msg(run_id, 'queued', 'queued', 0, 0, None, 0.0,

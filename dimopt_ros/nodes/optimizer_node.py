@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import sys
 
-import scipy.optimize  # noqa: F401 - the search's, imported at start-up, not in a first run
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 
@@ -48,10 +47,10 @@ RECORDED = {'path': T.PATH, 'candidates': T.CANDIDATES, 'profiles': T.PROFILES,
             'trajectory': T.TRAJECTORY, 'motion': T.ARM_MOTION}
 
 
-# settings the node's lanes, queue, path book, recorders, action server and clients are made
-# with, or that act at start-up only: refused when set at run time
-START_ONLY = ('recorder', 'hot_path_thread', 'max_queue', 'max_paths', 'trajectory_node',
-              'result_timeout', 'autostart', 'run_id')
+# settings the node's lanes, path book, recorders, action server and clients are made with,
+# or that act at start-up only: refused when set at run time
+START_ONLY = ('recorder', 'hot_path_thread', 'max_paths', 'trajectory_node', 'result_timeout',
+              'autostart', 'run_id')
 
 
 class OptimizerNode(Node):
@@ -79,7 +78,8 @@ class OptimizerNode(Node):
             lambda timeout: trajectory_paths(self, self._client, timeout), self._recorders,
             self.get_logger(), lambda: self.get_clock().now().nanoseconds * 1e-9,
             exact, design_urdf, design_visuals)
-        self.worker = Worker(self, ports, loop['max_queue'], self._refused)
+        self.worker = Worker(self, ports, lambda: self.params[LoopSettings]['max_queue'],
+                             self._refused)
         self._lanes = [Lane(self, t.type, t.name, T.RECORD_QOS, serve, loop['hot_path_thread'])
                        for t, serve in ((T.PROFILES, self._on_profiles),
                                         (T.PROFILE_BATCHES, self._on_batches))]
