@@ -239,16 +239,23 @@ class Client:
 def shared(tmp_path_factory):
     """One loop for a whole module: a trajectory node, two dynamics nodes and an
     optimiser (recording to a folder of the module's), with a client."""
-    ns = new_namespace()
-    procs = Procs(tmp_path_factory.mktemp('shared'), ns)
+    procs = Procs(tmp_path_factory.mktemp('shared'), new_namespace())
     procs.loop(dynamics=('dyn_a', 'dyn_b'), min_evaluators=2)
-    ros = Ros(ns)
+    yield from module_client(procs)
+
+
+def module_client(procs: Procs):
+    """A module fixture's client of the loop ``procs`` started (as ``client.procs``); the
+    loop stopped after the module."""
+    ros = Ros(procs.ns)
     ros.watch = procs.watch
     client = Client(ros)
     client.procs = procs
-    yield client
-    ros.close()
-    procs.stop_all()
+    try:
+        yield client
+    finally:
+        ros.close()
+        procs.stop_all()
 
 
 def run_cli(*args, check=True, timeout=600, env=None):

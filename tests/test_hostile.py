@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from dimopt_msgs.msg import CartesianPath, OptimizationResult, ProfileBatch, RunRequest
 
-from conftest import CASE, WAIT, Client, Procs, Ros, new_namespace
+from conftest import CASE, WAIT, Client, Procs, Ros, module_client, new_namespace
 from dimopt_ros.core.evaluate import Material
 from dimopt_ros.core.trajectory import PathSpec, make_path
 from dimopt_ros.recording.reader import read_bag
@@ -204,13 +204,7 @@ def lone(tmp_path_factory):
     procs = Procs(tmp_path_factory.mktemp('lone'), new_namespace())
     procs.start('trajectory_node', 'trajectory_node', **CASE)
     procs.start('optimizer_node', 'optimizer_node', timeout=2.0)
-    ros = Ros(procs.ns)
-    ros.watch = procs.watch
-    client = Client(ros)
-    client.procs = procs
-    yield client
-    ros.close()
-    procs.stop_all()
+    yield from module_client(procs)
 
 
 @pytest.mark.parametrize('mode, needle, relaxed', [
