@@ -7,6 +7,10 @@
    defaults (DIMOPT_MALLOC_TUNING=0, see dimopt_ros.core.memory.tune_allocator).
 2. wall time of one default (global) optimisation on a paper-like case (N = 100; goal
    <= 20 ms) and the evaluation counts and times of dfp, slsqp and global.
+3. ablation of the kernel's call size (CALL_BYTES: a call's working arrays at most 16 MB,
+   within the memory bound) against one call of everything the bound allows (256 MB), in
+   turn: a coarse round of 32 designs at N = 10 001 and 100 000 (values), one design with
+   its gradient at N = 100 000; kept only if it buys >= 5 %.
 Run: make bench (or .venv/bin/python bench/bench_core.py; --kernel for part 1 only).
 """
 from __future__ import annotations
@@ -97,6 +101,30 @@ def main() -> None:
         print(f'  {method:6s}: {t * 1e3:8.1f} ms  ({t / base_t:5.2f}x global)  '
               f'{r.evaluations:4d} evaluations  U = {r.objective:.8g}')
     print(f'  default (global) goal <= 20 ms: {"met" if base_t <= 0.02 else "not met"}')
+    call_size()
+
+
+def call_size() -> None:
+    import math
+
+    import numpy as np
+
+    from dimopt_ros.core.score import CALL_BYTES, score_path
+    print(f'\nkernel calls of at most {CALL_BYTES / 1e6:.0f} MB of working arrays vs one call '
+          'of all the 256 MB bound allows (medians of 3, in turn)')
+    for n, designs, gradient in ((10001, 32, False), (100000, 32, False), (100000, 1, True)):
+        path = make_path(PathSpec((1.5, 0, 1), (1.5, 1, 1), duration=1.0, samples=n))
+        links = np.array([[1.0, 0.25 + 0.04 * k, 1.66 - 0.03 * k] for k in range(designs)])
+        times: dict = {CALL_BYTES: [], math.inf: []}
+        for _ in range(3):
+            for call in times:
+                t0 = time.perf_counter()
+                score_path(path, links, gradient=gradient, call=call)
+                times[call].append(time.perf_counter() - t0)
+        small, whole = (statistics.median(times[c]) for c in (CALL_BYTES, math.inf))
+        print(f'  N = {n:6d}, {designs:2d} design(s){", gradient" if gradient else ""}: '
+              f'{small * 1e3:7.1f} ms vs {whole * 1e3:7.1f} ms: {(1 - small / whole) * 100:4.1f} '
+              f'% less (keep if >= 5 %)')
 
 
 if __name__ == '__main__':

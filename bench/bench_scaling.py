@@ -11,9 +11,13 @@ for N = 101, 1 001, 10 001 and 100 000 samples of the default case (global searc
    the action's result), the recording's bytes per evaluation, the same optimum as in
    process; and the peak RSS (VmHWM) of each node process and of the recorder process,
    read before the loop is stopped.
-Goals: time linear in N (a growth factor <= 10 per tenfold N), memory flat past the
-chunk size (memory_mb = 256 MB of working arrays), peak RSS of the in-process run at
-N = 100 000 <= 1 GB, recording <= 0.4 MB per evaluation at N = 10 001.
+Goals: time linear in N (a growth factor <= 10 per tenfold N: in-process; through the
+graph not recorded, to the result; recorded, to the action's result, which comes with the
+finished file: the recorder process builds the streams, at most joint_states_max_rows
+whatever N, while the run goes on, and on 2 cores it shares a core with a run long
+enough to overlap it, so the time to the result takes in part of that fixed work), memory
+flat past the chunk size (memory_mb = 256 MB of working arrays), peak RSS of the
+in-process run at N = 100 000 <= 1 GB, recording <= 0.4 MB per evaluation at N = 10 001.
 N = 100 000 through the graph takes about half a minute (``--quick`` leaves it out).
 Uses its own ROS_DOMAIN_ID (79 unless set) and discovery on this machine.
 Run: make bench (or .venv/bin/python bench/bench_scaling.py [--quick] [--no-graph]).
@@ -49,13 +53,15 @@ RUNS = itertools.count(1)
 WAYS = {'not recorded': dict(record=False),
         'recorded, streams off': dict(record=True, record_joint_states='off'),
         'recorded, default (all)': dict(record=True, record_joint_states='all')}
+ALL = 'recorded, default (all)'
 MAX_MB_PER_EVALUATION = 0.4     # at N = 10 001
 MAX_RSS_MB = 1000.0             # in-process at N = 100 000
 
 
 def repeats(n: int) -> int:
-    """Runs of each kind at ``n`` samples (medians of these)."""
-    return 3 if n <= 1001 else 2 if n <= 10001 else 1
+    """Runs of each kind at ``n`` samples (medians of these: one run at 100 000 was seen
+    40 % off another)."""
+    return 3
 
 
 def dimopt_optimize(n: int) -> dict:
@@ -195,6 +201,8 @@ def table(local: dict, graph: dict) -> list:
     if graph:
         for way in WAYS:
             print(f'   graph, {way:24s} {growth({n: g[way]["to_result"] for n, g in graph.items()})}')  # noqa: E501
+        print(f'   ... to the finished file (all) '
+              f'{growth({n: g[ALL]["to_done"] for n, g in graph.items()})}')
         for way in list(WAYS)[1:]:
             print(f'   bytes/eval, {way:19s} {growth({n: g[way]["bytes"] for n, g in graph.items()})}')  # noqa: E501
         dyn = {n: max(v for k, v in g['rss'].items() if k.startswith('dynamics'))
@@ -211,10 +219,17 @@ def table(local: dict, graph: dict) -> list:
         goals.append(('recording per evaluation at N = 10 001 (default)',
                       f'<= {MAX_MB_PER_EVALUATION} MB', f'{mb:.3f} MB',
                       mb <= MAX_MB_PER_EVALUATION))
+    # through the graph: the run not recorded (to its result), and the whole job of a
+    # recorded one (to the action's result, which waits for the finished file): the
+    # recorder builds the streams (at most joint_states_max_rows, whatever N) while the
+    # run goes on, and on 2 cores a run long enough to overlap them shares a core with
+    # it, so its time to the result takes in part of that fixed work (at N = 10 001, not
+    # at 1 001, where the file is finished after the result)
     for what, values in (('in-process time', {n: r['wall'] for n, r in local.items()}),
-                         ('graph time (recorded, default)',
-                          {n: g['recorded, default (all)']['to_result']
-                           for n, g in graph.items()})):
+                         ('graph time (not recorded, to the result)',
+                          {n: g['not recorded']['to_result'] for n, g in graph.items()}),
+                         ('graph time (recorded, default, to the finished file)',
+                          {n: g[ALL]['to_done'] for n, g in graph.items()})):
         ns = sorted(values)
         if len(ns) > 1:
             worst = max(values[b] / values[a] for a, b in zip(ns, ns[1:]))

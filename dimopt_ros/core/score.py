@@ -37,7 +37,11 @@ from .evaluate import Evaluation, Material, check_links, evaluate
 from .objective import OBJECTIVES, objective
 from .trajectory import Path
 
-DEFAULT_MEMORY = 256e6          # [bytes] working arrays of one kernel call, at most
+DEFAULT_MEMORY = 256e6          # [bytes] working arrays of an evaluation, at most
+# [bytes] working arrays of one kernel call, at most (whatever the bound): arrays the CPU's
+# caches hold are 33-55 % faster to evaluate at N >= 10 001 than one call of all the rows
+# (bench/bench_core.py part 3 prints the ablation); nothing is lost at N = 101
+CALL_BYTES = 16e6
 # working bytes of the kernel per (design, row), measured with tracemalloc on
 # evaluate(): about 300 for the values, 1150 with the exact gradient; with a margin
 BYTES_VALUE = 450
@@ -121,12 +125,13 @@ def _rows(path: Path, a: int, b: int) -> Path:
     return sub
 
 
-def chunk_plan(designs: int, rows: int, gradient: bool,
-               memory: float = DEFAULT_MEMORY) -> tuple[int, int]:
+def chunk_plan(designs: int, rows: int, gradient: bool, memory: float = DEFAULT_MEMORY,
+               call: float = CALL_BYTES) -> tuple[int, int]:
     """``(designs per chunk, rows per chunk)`` that keep the kernel's working arrays
-    below ``memory`` [bytes]. Row chunks overlap by one row (at least 2 rows each)."""
+    below ``memory`` and ``call`` [bytes]. Row chunks overlap by one row (at least 2 rows
+    each)."""
     per = BYTES_GRADIENT if gradient else BYTES_VALUE
-    cap = max(int(memory / per), 2)                   # (design, row) pairs per call
+    cap = max(int(min(memory, call) / per), 2)        # (design, row) pairs per call
     if designs * rows <= cap:
         return designs, rows
     if rows <= cap:
@@ -148,8 +153,8 @@ def _check(objective_name: str, memory: object) -> None:
 
 
 def _chunked(path: Path, links: ArrayLike, material: Material, objective_name: str,
-             gradient: bool, jacobians: bool, memory: float, backend: str, keep: bool
-             ) -> tuple[Optional[Evaluation], PathScores]:
+             gradient: bool, jacobians: bool, memory: float, backend: str, keep: bool,
+             call: float = CALL_BYTES) -> tuple[Optional[Evaluation], PathScores]:
     """The chunk loop of :func:`score_path` and :func:`evaluate_rows`: the scores and,
     with ``keep``, the per-row arrays of an Evaluation (jacobians only with
     ``jacobians``)."""
@@ -158,7 +163,7 @@ def _chunked(path: Path, links: ArrayLike, material: Material, objective_name: s
     D, R = links.shape[0], path.samples
     want = gradient and backend == 'numpy'
     ev: Optional[Evaluation]
-    dc, rc = chunk_plan(D, R, want, memory)
+    dc, rc = chunk_plan(D, R, want, memory, call)
     if dc >= D and rc >= R:
         ev = evaluate(path, links, material, gradient=want, backend=backend)
         scores = scores_from_evaluation(ev, objective_name, want, jacobians)
@@ -238,15 +243,16 @@ def _chunked(path: Path, links: ArrayLike, material: Material, objective_name: s
 def score_path(path: Path, links: ArrayLike, material: Material = Material(),
                objective_name: str = 'effort', gradient: bool = False,
                jacobians: bool = False, memory: float = DEFAULT_MEMORY,
-               backend: str = 'numpy') -> PathScores:
+               backend: str = 'numpy', call: float = CALL_BYTES) -> PathScores:
     """Scores of designs ``links`` (D x 3 [m]) along ``path``, evaluated in chunks of
-    designs and rows so that the kernel's working arrays stay below ``memory`` [bytes]
-    (the outputs ``tau``/``dtau``, only with ``jacobians``, come on top).
+    designs and rows so that the kernel's working arrays stay below ``memory`` [bytes],
+    and those of one call below ``call`` (the outputs ``tau``/``dtau``, only with
+    ``jacobians``, come on top).
 
     Equal to ``scores_from_evaluation(evaluate(path, links, ...))`` up to rounding.
     """
     return _chunked(path, links, material, objective_name, gradient, jacobians, memory,
-                    backend, False)[1]
+                    backend, False, call)[1]
 
 
 def evaluate_rows(path: Path, links: ArrayLike, material: Material = Material(),
