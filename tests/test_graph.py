@@ -246,7 +246,7 @@ def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(p
     """N = 100 000: every node answers a parameter request within a second (measured:
     at most 0.15 s) while the run evaluates (from its first feedback on; then it is
     cancelled, and ends so), and a parameter set on the trajectory node (a new path of
-    100 000 samples built) is answered within a second too."""
+    100 000 samples built and checked first) within a few seconds (its own work)."""
     import time
 
     from rclpy.parameter import Parameter
@@ -279,10 +279,12 @@ def test_the_nodes_answer_within_a_second_while_a_path_of_100_000_samples_runs(p
     out = result_from_msg(done.result().result.result)
     assert running and out['outcome'] == 'cancelled', out['message']
     assert max(slowest.values()) < 1.0, slowest
+    # the set builds and checks the new path of 100 000 samples before it answers: 0.3 s
+    # on an idle core, 1.6 s once next to two CPU hogs and the other test workers
     t0 = time.monotonic()
     future = params['trajectory_node'].set_parameters([Parameter('duration', value=2.0)])
     ros.spin_until(future.done, what='the new duration')
-    assert future.result().results[0].successful and time.monotonic() - t0 < 1.0
+    assert future.result().results[0].successful and time.monotonic() - t0 < 3.0
 
 
 def test_the_handshake_pings_a_node_not_ready_again_only_every_tenth_of_a_second():
