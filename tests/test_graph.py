@@ -355,22 +355,28 @@ def test_a_lost_batch_ping_is_sent_again_and_a_node_without_its_answer_is_still_
     assert out == ['/a'] and batched == set() and 3 <= sent <= 10
 
 
+def node_a_evaluator(path, box: dict, **kw):
+    """A GraphEvaluator of run 'r1' on path 'p' whose candidates go to ``box['sent']``,
+    for node '/a' (the one seen and pinged)."""
+    from dimopt_ros.loop.evaluator import GraphEvaluator
+    from dimopt_ros.wire.paths import path_digest
+    return GraphEvaluator('r1', [('p', path_digest(path), path)], Material(), 'effort',
+                          lambda data: box.setdefault('sent', []).append(data),
+                          lambda: ['/a'], nodes=['/a'], **kw)
+
+
 def test_a_forged_answer_ahead_of_the_true_one_in_one_take_does_not_hide_it():
     """Answers taken together (a lane's take): a forged answer with a wrong objective just
     before the true one is ignored as malformed, and the true one is taken."""
     from dimopt_ros.core.score import Request
-    from dimopt_ros.loop.evaluator import GraphEvaluator
     from dimopt_ros.wire.codec import CdrCodec
-    from dimopt_ros.wire.paths import path_digest
     from dimopt_ros.wire.profiles import answer
     from dimopt_ros.core.score import evaluate_rows
 
     path = make_path(SPEC)
     links = np.array([1.0, 1.0, 1.0])
     box: dict = {}
-    ev = GraphEvaluator('r1', [('p', path_digest(path), path)], Material(), 'effort',
-                        lambda data: box.setdefault('sent', []).append(data), lambda: ['/a'],
-                        timeout=2.0, retries=0, nodes=['/a'])
+    ev = node_a_evaluator(path, box, timeout=2.0, retries=0)
 
     def answer_all() -> None:
         c = CdrCodec.read_candidate(box['sent'][-1])
@@ -409,3 +415,31 @@ def test_a_batch_ping_answer_for_a_node_not_sent_one_does_not_make_it_batched():
                   publish_batch=lambda data: None)
     inbox.put(None)
     assert out == ['/plain'] and hs.batched == set()
+
+
+def test_a_node_that_lost_the_path_fails_the_round_at_once_naming_it():
+    """An answer 'unknown path' (the node no longer holds it: it keeps its latest paths)
+    is not taken as a design that cannot follow the path: the round fails at once with
+    an error naming the node and the path."""
+    import threading
+    import time
+
+    from dimopt_ros.core.errors import EvaluationError
+    from dimopt_ros.core.score import Request
+    from dimopt_ros.wire.codec import CdrCodec
+    from dimopt_ros.wire.profiles import infeasible
+
+    path = make_path(SPEC)
+    box: dict = {}
+    ev = node_a_evaluator(path, box, timeout=30.0, retries=3)
+
+    def lost() -> None:
+        c = CdrCodec.read_candidate(box['sent'][-1])
+        ev.on_profiles([infeasible(c, '/a', "unknown path 'p' (digest x)")])
+    timer = threading.Timer(0.2, lost)
+    timer.start()
+    t0 = time.monotonic()
+    with pytest.raises(EvaluationError, match=r"/a .*does not hold path 'p'"):
+        ev(np.array([[1.0, 1.0, 1.0]]), Request())
+    timer.join()
+    assert time.monotonic() - t0 < 5.0 and ev.ignored == {'unknown path': 1}

@@ -353,9 +353,21 @@ def test_8_a_full_disk_is_found_before_the_run_and_the_result_says_so(procs, ros
 
 
 def test_sigkill_of_a_dynamics_node_mid_run_is_survived(procs, ros):
+    """A node started between runs is pinged and sent candidates (within a few runs: the
+    optimiser sees it once discovery has told it); SIGKILL of a node mid-run is survived,
+    the run done by the others."""
     procs.loop(dynamics=('dyn_a', 'dyn_b'), samples=2001, timeout=1.0, min_evaluators=2,
                method='dfp')
     client = Client(ros)
+    assert client.optimize(run_id='kept', settings=run_settings(max_evaluations=5))['success']
+    procs.start('dynamics_node', 'dyn_c')
+    deadline, used, k = time.monotonic() + 60.0, {}, 0
+    while f'{ros.ns}/dyn_c' not in used:
+        assert time.monotonic() < deadline, used
+        k += 1
+        out = client.optimize(run_id=f'joined-{k}', settings=run_settings(max_evaluations=5))
+        assert out['success'], out['message']
+        used = out['evaluations_per_node']
     # (a budget: the run goes on after the kill only as long as it needs to show it)
     handle = client.send(run_id='kill-one', settings=run_settings(max_evaluations=40))
     client.ros.spin_until(lambda: any(s.run_id == 'kill-one' and s.evaluations >= 15

@@ -11,9 +11,10 @@ finite, and with an objective that its own torques give; anything else is counte
 ignored (a malformed answer also makes its node avoided, like a silent one, and its
 candidate is asked again elsewhere). A missing answer is re-sent (to another node when
 there is one) after ``timeout`` seconds; after ``retries`` re-sends the round fails with
-:class:`~dimopt_ros.core.errors.EvaluationError`. The objective is recomputed from the
-torques by the core; the gradient is the answers' own (None if an evaluator gives none:
-the search then goes on without).
+:class:`~dimopt_ros.core.errors.EvaluationError`, as it does at once when a node answers
+that it does not hold the path (it lost it: a dynamics node keeps its latest paths). The
+objective is recomputed from the torques by the core; the gradient is the answers' own
+(None if an evaluator gives none: the search then goes on without).
 
 A malformed answer does not end its candidate: it is counted, its node avoided, and the
 candidate is also sent to another node; a valid answer from any node it was sent to
@@ -35,7 +36,7 @@ from ..core.score import PathScores
 from ..wire.batches import MAX_DESIGNS, batch_cdr
 from ..wire.candidates import Want
 from ..wire.codec import CdrCodec
-from ..wire.profiles import check_profile, stack
+from ..wire.profiles import UNKNOWN_PATH, check_profile, stack
 
 NAMES_TTL = 0.5      # [s] how long a graph query of the dynamics nodes is reused
 MATCH = 1e-9         # relative: an answer's objective must be what its torques give
@@ -86,6 +87,7 @@ class GraphEvaluator:
         self.ignored: Counter = Counter()      # foreign / stale / duplicate / forged / ...
         self.cancelled = False
         self.gradient_missing = False
+        self._lost: Optional[tuple] = None     # (node, path id): a node lost a path
 
     # -- from the lane's thread ------------------------------------------------------
     def on_profile(self, p) -> bool:
@@ -141,6 +143,10 @@ class GraphEvaluator:
         if p.path_id != path_id or np.asarray(p.link_lengths).tobytes() != \
                 sent.links.tobytes():
             return 'mismatched'
+        if not p.feasible and p.reason.startswith(UNKNOWN_PATH):
+            self._lost = (p.evaluator, path_id)
+            self._cond.notify_all()
+            return UNKNOWN_PATH
         try:
             check_profile(p, path.samples, self._want_now)
         except DimoptError:
@@ -261,13 +267,20 @@ class GraphEvaluator:
         deadline = time.monotonic() + self.timeout
         while True:
             with self._cond:
-                while not self.cancelled and self._missing > 0 and not self._malformed:
+                while not self.cancelled and self._missing > 0 and not self._malformed \
+                        and self._lost is None:
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break
                     self._cond.wait(left)
                 if self.cancelled:
                     raise EvaluationError('run cancelled')
+                if self._lost is not None:
+                    node, path_id = self._lost
+                    raise EvaluationError(
+                        f'dynamics node {node} answered that it does not hold path '
+                        f'{path_id!r} (any more: a dynamics node keeps its max_paths latest '
+                        'paths); publish the path again, or raise the node\'s max_paths')
                 if self._missing == 0:
                     return
                 bad = [c for c in dict.fromkeys(self._malformed) if c in self._sent

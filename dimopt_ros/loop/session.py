@@ -253,8 +253,8 @@ class RunSession:
         """Raise DimoptError if the in-process model's objective of a design of the
         search's history differs from the evaluators' by more than ``verify_tolerance``
         (relative), or one of them says the design cannot follow the paths and the other
-        does not (one round of every design, without gradients: 2 ms for the default run's
-        40; re-scoring each round while the next is out bought nothing measurable)."""
+        does not (one round of every design, without gradients; re-scoring each round
+        while the next is out bought less than 5 %: the README's benchmarks)."""
         problem, checker = self.problem, self._checker
         assert problem is not None and checker is not None   # called when verifying
         history = problem.history

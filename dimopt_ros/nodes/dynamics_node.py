@@ -32,7 +32,7 @@ from ..wire.candidates import candidate_values, check_ids
 from ..wire.codec import codec
 from ..wire.joint_states import joint_state_rows, row_stamps
 from ..wire.paths import path_digest, path_from_msg
-from ..wire.profiles import answer, infeasible
+from ..wire.profiles import UNKNOWN_PATH, answer, infeasible
 from .lane import Lane
 from .main import run_node
 from .params import accept, declare_settings, refuse, refuse_start_only, values
@@ -120,13 +120,13 @@ class DynamicsNode(Node):
     def _held(self, c) -> str:
         """A ping's answer: 'ping' if this node holds the path it names."""
         held = not c.path_id or self._path(c.path_id, c.path_digest) is not None
-        return 'ping' if held else f'unknown path {c.path_id[:80]!r}'
+        return 'ping' if held else f'{UNKNOWN_PATH} {c.path_id[:80]!r}'
 
     def _checked_path(self, c):
         check_ids(c)
         path = self._path(c.path_id, c.path_digest)
         if path is None:
-            raise DimoptError(f'unknown path {c.path_id!r}'
+            raise DimoptError(f'{UNKNOWN_PATH} {c.path_id!r}'
                               + (f' (digest {c.path_digest})' if c.path_digest else ''))
         return path
 

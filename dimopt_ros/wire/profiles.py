@@ -117,6 +117,9 @@ def answer(c: CandidateData, evaluator: str, rows: int, tau: Optional[ArrayLike]
         reason, int(stamp_ns))
 
 
+UNKNOWN_PATH = 'unknown path'    # how the reason of an answer naming a path not held begins
+
+
 def infeasible(c: CandidateData, evaluator: str, reason: str) -> ProfileData:
     """The answer to a candidate that cannot be evaluated (malformed, unknown path)."""
     return answer(c, evaluator, 0, None, 0.0, None, np.zeros(3), False, reason)
