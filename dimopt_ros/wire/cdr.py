@@ -62,19 +62,18 @@ class CdrWriter:
         self.buf += data
         self.buf.append(0)
 
-    def f64_array(self, values: ArrayLike) -> None:
-        """A fixed-size float64 array (its size is the type's, not on the wire)."""
+    def f64_array(self, values: ArrayLike, sized: bool = False) -> None:
+        """A fixed-size float64 array (its size is the type's, not on the wire), or with
+        ``sized`` a sequence (its size first)."""
         a = np.ascontiguousarray(values, dtype='<f8')
+        if sized:
+            self.u32(a.size)
         if a.size:
             self._align(8)
             self.buf += a.tobytes()
 
     def f64_sequence(self, values: ArrayLike) -> None:
-        a = np.ascontiguousarray(values, dtype='<f8')
-        self.u32(a.size)
-        if a.size:
-            self._align(8)
-            self.buf += a.tobytes()
+        self.f64_array(values, sized=True)
 
     def u32_sequence(self, values: ArrayLike) -> None:
         a = np.ascontiguousarray(values, dtype='<u4')
