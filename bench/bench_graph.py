@@ -39,7 +39,8 @@ e. dynamics nodes that withhold gradients (gradients:=false): evaluations, round
 The client is a node of its own (no parameter services) spun by an executor of its own,
 which asks for a result when its goal is accepted and waits for the run's visuals before
 the next variant runs (untimed); the loops keep a finished goal 2 s (result_timeout).
-Uses its own ROS_DOMAIN_ID (77 unless set) and discovery on this machine.
+Uses its own ROS_DOMAIN_ID (77 unless set) and discovery on this machine. If it fails,
+the nodes' logs are kept (their folder named on stderr).
 Run: make bench (or .venv/bin/python bench/bench_graph.py [--rounds R] [--parts abcde]).
 """
 from __future__ import annotations
@@ -132,10 +133,16 @@ class Bench:
     def goal(self, what: str, target: str, measured: str, met: bool) -> None:
         self.goals.append((what, target, measured, met))
 
-    def close(self) -> None:
+    def close(self, failed: bool = False) -> None:
+        """Stop every loop; the nodes' logs are kept (and named) if the benchmark
+        ``failed``, removed with the rest otherwise."""
         for loop in self.loops:
             loop.stop()
         self.ros.close()
+        if failed and (self.tmp / 'log').is_dir():
+            kept = Path(tempfile.gettempdir()) / f'dimopt-bench-graph-logs-{os.getpid()}'
+            shutil.move(str(self.tmp / 'log'), kept)
+            print(f'bench_graph: the nodes\' logs are kept in {kept}', file=sys.stderr)
         shutil.rmtree(self.tmp, ignore_errors=True)
 
     # -- a ------------------------------------------------------------------------------
@@ -432,6 +439,7 @@ def main() -> None:
     t0 = time.perf_counter()
     print(f'bench_graph: {common.load()} at the start')
     bench = Bench(a.rounds)
+    failed = True
     try:
         base = bench.loop('base')
         parts = {'a': lambda: bench.part_a(base), 'b': bench.part_b,
@@ -442,8 +450,9 @@ def main() -> None:
                 t = time.perf_counter()
                 part()
                 print(f'   ({time.perf_counter() - t:.0f} s)', flush=True)
+        failed = False
     finally:
-        bench.close()
+        bench.close(failed)
     if bench.goals:
         print('\ngoals:')
         for what, target, measured, met in bench.goals:
